@@ -1,0 +1,405 @@
+"""Traffic demand: scripted vehicles, stochastic flows and congestion events.
+
+Two kinds of demand, both deterministic for a given seed:
+
+* scripted vehicles (:class:`ScriptedVehicle`) for the paper's controlled
+  scenarios: class, depart time, lane, speed, optional gap to a leader. They
+  drive as test drivers do: no dawdling (sigma 0), exactly the asked speed.
+* stochastic flows (:class:`Flow`): Poisson arrivals per class with an
+  optional time profile, drawn with numpy from the seed.
+
+Congestion is made by mechanisms SUMO really simulates, applied through
+libsumo while it runs (:class:`SpeedLimit`, :class:`LaneClosure`,
+:class:`StopAndGo`) or written into the routes (:class:`Incident`, a vehicle
+that stops in a lane). Queues, shockwaves and stop-and-go then arise from
+SUMO's car following, not from us.
+
+Edges are ``approach`` (before the entrance portal), ``tunnel`` and
+``departure`` (after the exit portal); lane 0 is the rightmost.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable
+
+import numpy as np
+
+from .network import EDGES
+from .spec import TunnelSpec, nearest_name
+from .vtypes import VEHICLE_CLASSES, vehicle_class, vtype_attributes
+
+ROUTE_ID = "through"
+
+
+def _check(cond: bool, where: str, msg: str) -> None:
+    if not cond:
+        raise ValueError(f"{where}: {msg}")
+
+
+def _check_edge(edge: str, where: str) -> None:
+    _check(edge in EDGES, where,
+           f"edge must be one of {EDGES}, got {edge!r}{nearest_name(str(edge), EDGES)}")
+
+
+def _check_time(value: float, where: str, name: str, minimum: float = 0.0) -> None:
+    _check(isinstance(value, (int, float)) and math.isfinite(value) and value >= minimum,
+           where, f"{name} must be a finite number >= {minimum}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class ScriptedVehicle:
+    """One scripted vehicle.
+
+    Attributes:
+        vclass: a class of :data:`sumo_networks.vtypes.VEHICLE_CLASSES`.
+        depart_s: simulation time of insertion, s (a follower takes its leader's).
+        lane: lane index, 0 = rightmost.
+        speed_mps: the speed it is inserted at and holds, m/s.
+        leader: index (in the scripted list) of the vehicle it follows, or None.
+        gap_m: bumper-to-bumper gap to the leader at insertion, m (needs leader).
+        depart_pos_m: front-bumper position on the approach road at insertion, m;
+            None puts a chain's head 10 m before the entrance portal.
+    """
+
+    vclass: str
+    depart_s: float = 0.0
+    lane: int = 0
+    speed_mps: float = 20.0
+    leader: int | None = None
+    gap_m: float | None = None
+    depart_pos_m: float | None = None
+
+
+@dataclass(frozen=True)
+class Flow:
+    """A stochastic flow of one class: Poisson arrivals at ``per_hour`` veh/h.
+
+    Attributes:
+        vclass: vehicle class.
+        per_hour: mean rate, vehicles per hour.
+        begin_s, end_s: the interval of arrivals, s (end None = the run's end).
+        profile: optional ((t_s, factor), ...) breakpoints; the rate is
+            per_hour * factor, linearly interpolated in t (constant outside).
+    """
+
+    vclass: str
+    per_hour: float
+    begin_s: float = 0.0
+    end_s: float | None = None
+    profile: tuple[tuple[float, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class SpeedLimit:
+    """A reduced-speed zone: ``edge``'s speed limit is ``speed_mps`` during
+    [begin_s, end_s) (on ``departure`` it is a downstream bottleneck)."""
+
+    edge: str
+    speed_mps: float
+    begin_s: float = 0.0
+    end_s: float = math.inf
+
+
+@dataclass(frozen=True)
+class LaneClosure:
+    """A lane drop: lane ``lane`` of ``edge`` is closed to all traffic during
+    [begin_s, end_s); traffic must merge."""
+
+    edge: str
+    lane: int
+    begin_s: float = 0.0
+    end_s: float = math.inf
+
+
+@dataclass(frozen=True)
+class StopAndGo:
+    """Stop-and-go: ``edge``'s speed limit alternates between ``low_mps`` (for
+    ``duty`` of each period) and ``high_mps`` with period ``period_s`` during
+    [begin_s, end_s); SUMO propagates the waves upstream."""
+
+    edge: str
+    low_mps: float
+    high_mps: float
+    period_s: float
+    begin_s: float = 0.0
+    end_s: float = math.inf
+    duty: float = 0.5
+
+
+@dataclass(frozen=True)
+class Incident:
+    """A stopped vehicle: a ``vclass`` vehicle inserted at station ``s_m`` of the
+    tunnel in ``lane`` at ``begin_s``, standing still for ``duration_s``."""
+
+    lane: int
+    s_m: float
+    begin_s: float
+    duration_s: float
+    vclass: str = "car"
+
+
+Event = SpeedLimit | LaneClosure | StopAndGo | Incident
+
+
+@dataclass(frozen=True)
+class Demand:
+    """All traffic of one run: scripted vehicles, flows and congestion events."""
+
+    vehicles: tuple[ScriptedVehicle, ...] = ()
+    flows: tuple[Flow, ...] = ()
+    events: tuple[Event, ...] = field(default=())
+
+    def __post_init__(self):
+        object.__setattr__(self, "vehicles", tuple(self.vehicles))
+        object.__setattr__(self, "flows", tuple(self.flows))
+        object.__setattr__(self, "events", tuple(self.events))
+
+    # -- validation ----------------------------------------------------------------
+
+    def validate(self, spec: TunnelSpec) -> None:
+        """ValueError naming the entry and field for anything ``spec`` cannot carry."""
+        for i, v in enumerate(self.vehicles):
+            w = f"traffic.vehicle[{i}]"
+            _check(v.vclass in VEHICLE_CLASSES, w, _class_msg(v.vclass))
+            _check_time(v.depart_s, w, "depart_s")
+            _check(isinstance(v.lane, int) and 0 <= v.lane < spec.lanes, w,
+                   f"lane must be an integer in [0, {spec.lanes - 1}], got {v.lane!r}")
+            _check(isinstance(v.speed_mps, (int, float)) and 0 < v.speed_mps <= 50, w,
+                   f"speed_mps must be in (0, 50], got {v.speed_mps!r}")
+            if v.leader is not None:
+                _check(isinstance(v.leader, int) and 0 <= v.leader < i, w,
+                       f"leader must index an earlier vehicle (0..{i - 1}), got {v.leader!r}")
+                _check(v.gap_m is not None and v.gap_m > 0, w,
+                       f"gap_m must be > 0 when a leader is given, got {v.gap_m!r}")
+                _check(v.depart_pos_m is None, w, "depart_pos_m is set by the leader and gap_m")
+            else:
+                _check(v.gap_m is None, w, "gap_m needs a leader")
+        for i, f in enumerate(self.flows):
+            w = f"traffic.flow[{i}]"
+            _check(f.vclass in VEHICLE_CLASSES, w, _class_msg(f.vclass))
+            _check(isinstance(f.per_hour, (int, float)) and 0 <= f.per_hour <= 20000, w,
+                   f"per_hour must be in [0, 20000], got {f.per_hour!r}")
+            _check_time(f.begin_s, w, "begin_s")
+            if f.end_s is not None:
+                _check(f.end_s > f.begin_s, w, f"end_s must be > begin_s, got {f.end_s!r}")
+            ts = [p[0] for p in f.profile]
+            _check(all(len(p) == 2 for p in f.profile), w, "profile entries are (t_s, factor)")
+            _check(ts == sorted(ts), w, "profile times must be increasing")
+            _check(all(p[1] >= 0 for p in f.profile), w, "profile factors must be >= 0")
+        for i, e in enumerate(self.events):
+            w = f"traffic.event[{i}] ({type(e).__name__})"
+            if isinstance(e, Incident):
+                _check(isinstance(e.lane, int) and 0 <= e.lane < spec.lanes, w,
+                       f"lane must be an integer in [0, {spec.lanes - 1}], got {e.lane!r}")
+                _check(0 < e.s_m < spec.length_m, w,
+                       f"s_m must be inside the tunnel (0, {spec.length_m}), got {e.s_m!r}")
+                _check_time(e.begin_s, w, "begin_s")
+                _check(e.duration_s > 0, w, f"duration_s must be > 0, got {e.duration_s!r}")
+                _check(e.vclass in VEHICLE_CLASSES, w, _class_msg(e.vclass))
+                continue
+            _check_edge(e.edge, w)
+            _check_time(e.begin_s, w, "begin_s")
+            _check(e.end_s > e.begin_s, w, f"end_s must be > begin_s, got {e.end_s!r}")
+            if isinstance(e, SpeedLimit):
+                _check(e.speed_mps > 0, w, f"speed_mps must be > 0, got {e.speed_mps!r}")
+            elif isinstance(e, LaneClosure):
+                _check(isinstance(e.lane, int) and 0 <= e.lane < spec.lanes, w,
+                       f"lane must be an integer in [0, {spec.lanes - 1}], got {e.lane!r}")
+                _check(spec.lanes > 1, w, "cannot close the only lane")
+            elif isinstance(e, StopAndGo):
+                _check(0 < e.low_mps < e.high_mps, w, "need 0 < low_mps < high_mps")
+                _check(e.period_s > 0, w, f"period_s must be > 0, got {e.period_s!r}")
+                _check(0 < e.duty < 1, w, f"duty must be in (0, 1), got {e.duty!r}")
+            else:
+                raise ValueError(f"{w}: unknown event type")
+        # scripted chains must fit on the approach road
+        for i, pos in enumerate(scripted_depart_positions(self.vehicles, spec)):
+            length = vehicle_class(self.vehicles[i].vclass).length_m
+            _check(length <= pos <= spec.approach_m, f"traffic.vehicle[{i}]",
+                   f"its front would start at {pos:.1f} m on the {spec.approach_m} m approach "
+                   f"road; allowed: [{length}, {spec.approach_m}] (shorten the chain or "
+                   f"lengthen approach_m)")
+
+    # -- route file ------------------------------------------------------------------
+
+    def insertions(self, duration_s: float, seed: int) -> list[tuple[float, str, str]]:
+        """The flows' insertions before ``duration_s``: (depart_s, vehicle_id, vclass),
+        sorted; Poisson by thinning, drawn from numpy's PCG64 with ``seed``."""
+        rng = np.random.default_rng(seed)
+        out = []
+        for k, f in enumerate(self.flows):
+            end = duration_s if f.end_s is None else min(f.end_s, duration_s)
+            times = _poisson_times(rng, f, end)
+            out.extend((float(t), f"flow{k}.{i}", f.vclass) for i, t in enumerate(times))
+        out.sort()
+        return out
+
+    def routes_xml(self, spec: TunnelSpec, duration_s: float, seed: int) -> str:
+        """The SUMO route file: vTypes, the one route, every vehicle sorted by depart."""
+        self.validate(spec)
+        lines = ["<routes>"]
+        for c in VEHICLE_CLASSES.values():
+            lines.append(_vtype_line(vtype_attributes(c)))
+        # scripted vehicles: one vType each, a test driver holding the asked speed
+        positions = scripted_depart_positions(self.vehicles, spec)
+        rows: list[tuple[float, int, str]] = []
+        for i, v in enumerate(self.vehicles):
+            c = vehicle_class(v.vclass)
+            min_gap, tau = c.min_gap_m, c.tau_s
+            if v.gap_m is not None:
+                # Krauss keeps an equilibrium gap of about minGap + speed * tau; make
+                # it 0.9 * gap_m so the follower holds the asked gap at the asked speed.
+                min_gap = min(min_gap, 0.4 * v.gap_m)
+                tau = min(tau, 0.5 * v.gap_m / v.speed_mps)
+            attrs = vtype_attributes(
+                c, id=f"script{i}", maxSpeed=float(v.speed_mps), sigma=0.0, speedDev=0.0,
+                minGap=float(min_gap), tau=float(max(tau, 0.05)))
+            lines.append(_vtype_line(attrs))
+            depart = self._chain_depart(i)
+            rows.append((depart, 0, f'    <vehicle id="script{i}" type="script{i}" '
+                         f'route="{ROUTE_ID}" depart="{depart!r}" departLane="{v.lane}" '
+                         f'departPos="{positions[i]!r}" departSpeed="{float(v.speed_mps)!r}"/>'))
+        lines.append(f'    <route id="{ROUTE_ID}" edges="{" ".join(EDGES)}"/>')
+        lines.append('    <route id="tunnel_on" edges="tunnel departure"/>')
+        for t, vid, vclass in self.insertions(duration_s, seed):
+            rows.append((t, 1, f'    <vehicle id="{vid}" type="{vclass}" route="{ROUTE_ID}" '
+                         f'depart="{t:.1f}" departLane="free" departSpeed="max"/>'))
+        for i, e in enumerate(self.events):
+            if isinstance(e, Incident):
+                rows.append((e.begin_s, 2,
+                             f'    <vehicle id="incident{i}" type="{e.vclass}" route="tunnel_on" '
+                             f'depart="{e.begin_s!r}" departLane="{e.lane}" departPos="{e.s_m!r}" '
+                             f'departSpeed="0">\n'
+                             f'        <stop lane="tunnel_{e.lane}" endPos="{e.s_m!r}" '
+                             f'duration="{e.duration_s!r}"/>\n    </vehicle>'))
+        # SUMO needs departures sorted; ties broken by kind then text: deterministic
+        rows.sort(key=lambda r: (float(f"{r[0]:.1f}"), r[1], r[2]))
+        lines.extend(r[2] for r in rows)
+        lines.append("</routes>")
+        return "\n".join(lines) + "\n"
+
+    def _chain_depart(self, i: int) -> float:
+        v = self.vehicles[i]
+        while v.leader is not None:
+            v = self.vehicles[v.leader]
+        return float(v.depart_s)
+
+    def asked_per_hour(self) -> float:
+        """Flow asked for by the stochastic flows (mean, ignoring profiles), veh/h."""
+        return float(sum(f.per_hour for f in self.flows))
+
+
+def _class_msg(name: str) -> str:
+    return (f"vclass must be one of {', '.join(VEHICLE_CLASSES)}, got "
+            f"{name!r}{nearest_name(str(name), VEHICLE_CLASSES)}")
+
+
+def _vtype_line(attrs: dict[str, str]) -> str:
+    return "    <vType " + " ".join(f'{k}="{v}"' for k, v in attrs.items()) + "/>"
+
+
+def _rate_factor(profile, t: np.ndarray) -> np.ndarray:
+    if not profile:
+        return np.ones_like(t)
+    ts = np.array([p[0] for p in profile], dtype=float)
+    fs = np.array([p[1] for p in profile], dtype=float)
+    return np.interp(t, ts, fs)
+
+
+def _poisson_times(rng: np.random.Generator, f: Flow, end_s: float) -> np.ndarray:
+    """Arrival times of a (possibly time-varying) Poisson process by thinning."""
+    if f.per_hour <= 0 or end_s <= f.begin_s:
+        return np.zeros(0)
+    fmax = max([1.0] + [p[1] for p in f.profile]) if f.profile else 1.0
+    lam = f.per_hour / 3600.0 * fmax
+    span = end_s - f.begin_s
+    n = rng.poisson(lam * span)
+    t = np.sort(f.begin_s + rng.uniform(0.0, span, n))
+    keep = rng.uniform(0.0, 1.0, n) < _rate_factor(f.profile, t) / fmax
+    # SUMO inserts on the step grid; round to it here so the file says what runs
+    return np.round(t[keep], 1)
+
+
+def scripted_depart_positions(vehicles: Iterable[ScriptedVehicle], spec: TunnelSpec) -> list[float]:
+    """Front-bumper position on the approach road of each scripted vehicle, m."""
+    vehicles = list(vehicles)
+    pos: list[float] = []
+    for v in vehicles:
+        if v.leader is None or not (0 <= v.leader < len(pos)):
+            pos.append(float(v.depart_pos_m) if v.depart_pos_m is not None
+                       else spec.approach_m - 10.0)
+        else:
+            lead = vehicles[v.leader]
+            pos.append(pos[v.leader] - vehicle_class(lead.vclass).length_m - float(v.gap_m or 0))
+    return pos
+
+
+# -- the paper's controlled scenarios (mmTunnel Section 3.1) -------------------------
+
+
+def cars(n: int = 2, speed_mps: float = 60 / 3.6, headway_s: float = 4.0) -> tuple[ScriptedVehicle, ...]:
+    """*Cars*: one or two cars, one per lane when two, the second ``headway_s`` later."""
+    if n not in (1, 2):
+        raise ValueError(f"cars: n must be 1 or 2, got {n!r}")
+    return tuple(ScriptedVehicle("car", depart_s=i * headway_s, lane=i % 2, speed_mps=speed_mps)
+                 for i in range(n))
+
+
+def trucks(n: int = 3, speed_mps: float = 50 / 3.6, headway_s: float = 5.0) -> tuple[ScriptedVehicle, ...]:
+    """*Trucks*: one to three trucks (box truck, tractor-trailer, flatbed), right lane
+    first, ``headway_s`` apart."""
+    if not 1 <= n <= 3:
+        raise ValueError(f"trucks: n must be 1, 2 or 3, got {n!r}")
+    kinds = ("box_truck", "tractor_trailer", "flatbed")
+    return tuple(ScriptedVehicle(kinds[i], depart_s=i * headway_s, lane=(0, 1, 0)[i],
+                                 speed_mps=speed_mps) for i in range(n))
+
+
+def congestion(speed_mps: float = 8 / 3.6, gap_m: float = 1.5, lane: int = 0) -> tuple[ScriptedVehicle, ...]:
+    """*Congestion*: two cars in one lane under 2 m apart below 10 km/h."""
+    return (ScriptedVehicle("car", lane=lane, speed_mps=speed_mps),
+            ScriptedVehicle("car", lane=lane, speed_mps=speed_mps, leader=0, gap_m=gap_m))
+
+
+def occlusion(radar_at: str = "entrance", gap_m: float = 5.0, speed_mps: float = 50 / 3.6,
+              lane: int = 0, truck: str = "box_truck") -> tuple[ScriptedVehicle, ...]:
+    """*Occlusion*: a truck and a car in the same lane, the car ahead of the truck as
+    seen from the radar (so the truck hides it), ``gap_m`` bumper to bumper.
+
+    With the radar at the entrance (traffic moving away) the car leads; at the exit
+    (traffic approaching) the car follows the truck.
+    """
+    if radar_at == "entrance":
+        return (ScriptedVehicle("car", lane=lane, speed_mps=speed_mps),
+                ScriptedVehicle(truck, lane=lane, speed_mps=speed_mps, leader=0, gap_m=gap_m))
+    if radar_at == "exit":
+        return (ScriptedVehicle(truck, lane=lane, speed_mps=speed_mps),
+                ScriptedVehicle("car", lane=lane, speed_mps=speed_mps, leader=0, gap_m=gap_m))
+    raise ValueError(f"occlusion: radar_at must be 'entrance' or 'exit', got {radar_at!r}")
+
+
+#: The paper's public-tunnel class mix (mmTunnel Section 4.2), vehicles per hour.
+PUBLIC_MIX_PER_HOUR = {"car": 448.0, "flatbed": 59.0, "box_truck": 82.0}
+
+
+def public_flows(scale: float = 1.0, begin_s: float = 0.0) -> tuple[Flow, ...]:
+    """Flows with the paper's public-tunnel class mix (448 cars, 59 flatbeds, 82 box
+    trucks in an hour), scaled by ``scale``."""
+    return tuple(Flow(c, r * scale, begin_s=begin_s) for c, r in PUBLIC_MIX_PER_HOUR.items())
+
+
+def public_dense(scale: float = 2.5, bottleneck_mps: float = 5.0, close_lane: bool = True,
+                 episodes: tuple[tuple[float, float], ...] = ((30.0, math.inf),)) -> Demand:
+    """Dense public-tunnel traffic: the paper's class mix at ``scale`` times its rate
+    (2.5 x 589 = 1473 veh/h asked), with congestion episodes made by a downstream
+    bottleneck: during each (begin_s, end_s) the departure road's limit drops to
+    ``bottleneck_mps`` and (``close_lane``) its left lane closes, so traffic merges
+    near the exit and a queue backs up into the sensed stretch."""
+    events: list[Event] = []
+    for b, e in episodes:
+        events.append(SpeedLimit("departure", bottleneck_mps, b, e))
+        if close_lane:
+            events.append(LaneClosure("departure", 1, b, e))
+    return Demand(flows=public_flows(scale), events=tuple(events))

@@ -1,0 +1,302 @@
+"""Running SUMO through libsumo and reading vehicle states as one numpy array per step.
+
+libsumo runs SUMO inside this process; only one simulation can exist per
+process (use a process pool for parallel runs). SUMO's vehicle position is the
+front bumper and its angle is the navigation angle (degrees clockwise from
+north); :func:`navi_to_heading` is the one place that angle is converted, and
+states carry the box centre.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+import libsumo
+import numpy as np
+from libsumo import constants as tc
+
+from . import geometry
+from .demand import Demand, Incident, LaneClosure, SpeedLimit, StopAndGo
+from .network import Network, sumo_home
+from .vtypes import VEHICLE_CLASSES
+
+#: One row per vehicle per step. Box centre x, y in the tunnel frame (m), heading in
+#: radians CCW from +x, speed m/s, accel m/s^2, box dimensions m, SUMO lane index,
+#: road frame s, n of the box centre (m).
+VEHICLE_STATE_DTYPE = np.dtype([
+    ("id", "U32"), ("vclass", "U16"),
+    ("x", "f8"), ("y", "f8"), ("heading", "f8"),
+    ("speed", "f8"), ("accel", "f8"),
+    ("length", "f8"), ("width", "f8"), ("height", "f8"),
+    ("lane", "i2"), ("s", "f8"), ("n", "f8"),
+])
+
+STEP_LENGTH_S = 0.1
+
+_WARNING_PATTERNS = {
+    "teleports": re.compile(r"Teleporting vehicle", re.I),
+    "collisions": re.compile(r"collision", re.I),
+    "emergency_braking": re.compile(r"emergency braking", re.I),
+}
+
+
+def navi_to_heading(angle_deg):
+    """SUMO navigation angle (degrees clockwise from north = +y) -> heading (radians
+    counter-clockwise from +x, in (-pi, pi]). The only place this conversion lives."""
+    h = np.radians(90.0 - np.asarray(angle_deg, dtype=float))
+    return np.pi - np.mod(np.pi - h, 2 * np.pi)
+
+
+def front_to_center(x_front, y_front, heading, length):
+    """Box centre from SUMO's front-bumper position: front - length/2 along heading (m)."""
+    half = np.asarray(length, dtype=float) / 2.0
+    return (np.asarray(x_front) - half * np.cos(heading),
+            np.asarray(y_front) - half * np.sin(heading))
+
+
+class SimulationError(RuntimeError):
+    """SUMO could not be started or stepped."""
+
+
+class Simulation:
+    """One libsumo simulation of a network and a demand at 0.1 s steps.
+
+    Use as a context manager; :meth:`step` advances one step and returns the
+    vehicle states (:data:`VEHICLE_STATE_DTYPE`). :meth:`stats` reports SUMO's
+    warnings that matter (teleports, collisions, emergency braking), the
+    insertion backlog and the flow achieved next to the flow asked for.
+    """
+
+    _active: "Simulation | None" = None  # libsumo: one instance per process
+
+    def __init__(self, network: Network, demand: Demand, seed: int, duration_s: float,
+                 step_length: float = STEP_LENGTH_S, reader: str = "getters"):
+        if not (isinstance(seed, int) and 0 <= seed < 2**31):
+            raise ValueError(f"seed must be an integer in [0, 2^31), got {seed!r}")
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ValueError(f"duration_s must be a finite number > 0, got {duration_s!r}")
+        if reader not in ("getters", "subscriptions"):
+            raise ValueError(f"reader must be 'getters' or 'subscriptions', got {reader!r}")
+        demand.validate(network.spec)
+        self.network, self.demand, self.seed = network, demand, seed
+        self.duration_s, self.step_length, self.reader = float(duration_s), step_length, reader
+        self.spec = network.spec
+        self._workdir: Path | None = None
+        self._started = False
+        self.time = 0.0
+        self._dims: dict[str, tuple[str, float, float, float]] = {}
+        self._counters = dict(teleports=0, collisions=0, emergency_stops=0, departed=0,
+                              arrived=0, max_pending=0, entered_tunnel=0)
+        self._entered: set[str] = set()
+        self._speed_state: dict[str, float | None] = {}
+        # every scheduled insertion (flows, scripted, incidents), to compare with what ran
+        self._scheduled = np.sort(np.array(
+            [d for d, _, _ in demand.insertions(self.duration_s, seed)]
+            + [demand._chain_depart(i) for i in range(len(demand.vehicles))]
+            + [e.begin_s for e in demand.events if isinstance(e, Incident)], dtype=float))
+
+    # -- lifecycle -----------------------------------------------------------------
+
+    def start(self) -> "Simulation":
+        if Simulation._active is not None or libsumo.simulation.isLoaded():
+            raise SimulationError(
+                "a libsumo simulation is already running in this process; libsumo allows "
+                "only one per process: close() it first, or run simulations in separate "
+                "processes (a process pool)")
+        self._workdir = Path(tempfile.mkdtemp(prefix="tunnel-twin-sumo-"))
+        routes = self._workdir / "routes.rou.xml"
+        routes.write_text(self.demand.routes_xml(self.spec, self.duration_s, self.seed))
+        self._errlog = self._workdir / "sumo-errors.log"
+        args = [
+            "sumo", "-n", str(self.network.net_file), "-r", str(routes),
+            "--step-length", repr(self.step_length), "--seed", str(self.seed),
+            "--begin", "0", "--end", repr(self.duration_s + 1.0),
+            "--no-step-log", "true", "--duration-log.disable", "true",
+            "--error-log", str(self._errlog),
+            "--collision.action", "warn", "--collision.mingap-factor", "0",
+            "--time-to-teleport", "600",
+        ]
+        os.environ.setdefault("SUMO_HOME", str(sumo_home()))
+        try:
+            libsumo.start(args)
+        except Exception as exc:  # libsumo raises its own TraCIException/FatalTraCIError
+            log = self._errlog.read_text() if self._errlog.exists() else ""
+            shutil.rmtree(self._workdir, ignore_errors=True)
+            raise SimulationError(f"SUMO failed to start: {exc}\n{log}") from exc
+        Simulation._active = self
+        self._started = True
+        return self
+
+    def close(self) -> None:
+        if not self._started:
+            return
+        self._warnings = self._count_warnings()
+        try:
+            libsumo.close()
+        finally:
+            self._started = False
+            Simulation._active = None
+            if self._workdir is not None:
+                shutil.rmtree(self._workdir, ignore_errors=True)
+
+    def __enter__(self) -> "Simulation":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- stepping ------------------------------------------------------------------
+
+    def step(self) -> np.ndarray:
+        """Advance one step; the states of all vehicles on the road after it."""
+        if not self._started:
+            raise SimulationError("simulation not started (use 'with Simulation(...) as sim')")
+        self._apply_events(self.time)
+        sim = libsumo.simulation
+        libsumo.simulationStep()
+        self.time = round(self.time + self.step_length, 9)
+        c = self._counters
+        c["teleports"] += sim.getStartingTeleportNumber()
+        c["collisions"] += sim.getCollidingVehiclesNumber()
+        c["emergency_stops"] += sim.getEmergencyStoppingVehiclesNumber()
+        c["departed"] += sim.getDepartedNumber()
+        c["arrived"] += sim.getArrivedNumber()
+        c["max_pending"] = max(c["max_pending"], len(sim.getPendingVehicles()))
+        if self.reader == "subscriptions":
+            for vid in sim.getDepartedIDList():
+                libsumo.vehicle.subscribe(vid, self._SUBSCRIBED)
+        states = self._read_states()
+        if states.size:
+            new = states["id"][states["s"] >= 0]
+            for vid in new:
+                if vid not in self._entered:
+                    self._entered.add(vid)
+                    c["entered_tunnel"] += 1
+        return states
+
+    def run(self):
+        """Yield (t, states) for every step until duration_s."""
+        n = int(round(self.duration_s / self.step_length))
+        for _ in range(n):
+            states = self.step()
+            yield self.time, states
+
+    # -- reading states ------------------------------------------------------------
+
+    _SUBSCRIBED = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ACCELERATION,
+                   tc.VAR_LANE_INDEX)
+
+    def _dimensions(self, vid: str) -> tuple[str, float, float, float]:
+        d = self._dims.get(vid)
+        if d is None:
+            v = libsumo.vehicle
+            tid = v.getTypeID(vid)
+            vclass = tid if tid in VEHICLE_CLASSES else self._script_class(vid, tid)
+            d = (vclass, v.getLength(vid), v.getWidth(vid), v.getHeight(vid))
+            self._dims[vid] = d
+        return d
+
+    def _script_class(self, vid: str, tid: str) -> str:
+        if tid.startswith("script"):
+            return self.demand.vehicles[int(tid[len("script"):])].vclass
+        return libsumo.vehicle.getParameter(vid, "vclass") or tid
+
+    def _read_states(self) -> np.ndarray:
+        v = libsumo.vehicle
+        ids = v.getIDList()
+        out = np.zeros(len(ids), dtype=VEHICLE_STATE_DTYPE)
+        if not ids:
+            return out
+        xf = np.empty(len(ids))
+        yf = np.empty(len(ids))
+        ang = np.empty(len(ids))
+        if self.reader == "getters":
+            for i, vid in enumerate(ids):
+                xf[i], yf[i] = v.getPosition(vid)
+                ang[i] = v.getAngle(vid)
+                out["speed"][i] = v.getSpeed(vid)
+                out["accel"][i] = v.getAcceleration(vid)
+                out["lane"][i] = v.getLaneIndex(vid)
+        else:
+            res = v.getAllSubscriptionResults()
+            for i, vid in enumerate(ids):
+                r = res[vid]
+                xf[i], yf[i] = r[tc.VAR_POSITION]
+                ang[i] = r[tc.VAR_ANGLE]
+                out["speed"][i] = r[tc.VAR_SPEED]
+                out["accel"][i] = r[tc.VAR_ACCELERATION]
+                out["lane"][i] = r[tc.VAR_LANE_INDEX]
+        dims = [self._dimensions(vid) for vid in ids]
+        out["id"] = ids
+        out["vclass"] = [d[0] for d in dims]
+        out["length"] = [d[1] for d in dims]
+        out["width"] = [d[2] for d in dims]
+        out["height"] = [d[3] for d in dims]
+        heading = navi_to_heading(ang)
+        out["heading"] = heading
+        out["x"], out["y"] = front_to_center(xf, yf, heading, out["length"])
+        out["s"], out["n"] = geometry.tunnel_to_road(self.spec, out["x"], out["y"])
+        return out
+
+    # -- congestion events -----------------------------------------------------------
+
+    def _apply_events(self, t: float) -> None:
+        """Set edge speed limits and lane permissions for the step starting at t."""
+        speeds: dict[str, float | None] = {}
+        closed: dict[str, bool] = {}
+        for e in self.demand.events:
+            if isinstance(e, Incident):
+                continue
+            active = e.begin_s <= t < e.end_s
+            if isinstance(e, SpeedLimit) and active:
+                speeds[e.edge] = min(speeds.get(e.edge) or math.inf, e.speed_mps)
+            elif isinstance(e, StopAndGo) and active:
+                phase = ((t - e.begin_s) % e.period_s) / e.period_s
+                v = e.low_mps if phase < e.duty else e.high_mps
+                speeds[e.edge] = min(speeds.get(e.edge) or math.inf, v)
+            elif isinstance(e, LaneClosure):
+                lid = f"{e.edge}_{e.lane}"
+                closed[lid] = closed.get(lid, False) or active
+        for edge in {e.edge for e in self.demand.events if not isinstance(e, Incident)}:
+            want = speeds.get(edge, self.spec.speed_limit_mps)
+            if self._speed_state.get(edge) != want:
+                libsumo.edge.setMaxSpeed(edge, want)
+                self._speed_state[edge] = want
+        for lid, is_closed in closed.items():
+            key = "closed:" + lid
+            if self._speed_state.get(key) != is_closed:
+                libsumo.lane.setDisallowed(lid, ["all"] if is_closed else [])
+                self._speed_state[key] = is_closed
+
+    # -- statistics --------------------------------------------------------------------
+
+    def _count_warnings(self) -> dict[str, int]:
+        text = self._errlog.read_text() if self._errlog.exists() else ""
+        lines = [ln for ln in text.splitlines() if ln.startswith("Warning")]
+        return {k: sum(bool(p.search(ln)) for ln in lines) for k, p in _WARNING_PATTERNS.items()}
+
+    def stats(self) -> dict[str, float]:
+        """Counters so far: SUMO's teleports/collisions/emergency stops (from the API),
+        warning lines by kind (from SUMO's error log), the insertion backlog, and the
+        flow asked for next to the flow achieved, veh/h over the time simulated:
+        ``flow_asked_per_hour`` (insertions scheduled so far), ``flow_inserted_per_hour``
+        (SUMO managed to insert) and ``flow_achieved_per_hour`` (entered the tunnel).
+        SUMO silently delays insertions it cannot make; the gap is the backlog."""
+        warnings = self._count_warnings() if self._started else getattr(self, "_warnings", {})
+        hours = max(self.time, self.step_length) / 3600.0
+        c = dict(self._counters)
+        c.update({f"warnings_{k}": v for k, v in warnings.items()})
+        c["pending"] = len(libsumo.simulation.getPendingVehicles()) if self._started else 0
+        asked = int(np.searchsorted(self._scheduled, self.time + 1e-9, side="right"))
+        c["asked_vehicles"] = asked
+        c["flow_nominal_per_hour"] = self.demand.asked_per_hour()
+        c["flow_asked_per_hour"] = asked / hours
+        c["flow_inserted_per_hour"] = c["departed"] / hours
+        c["flow_achieved_per_hour"] = c["entered_tunnel"] / hours
+        c["time_s"] = self.time
+        return c

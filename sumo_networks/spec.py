@@ -1,0 +1,202 @@
+"""The one true description of a tunnel: :class:`TunnelSpec`.
+
+Frames (see DESIGN.md): the tunnel frame has its origin on the centerline at
+road level at the entrance portal, x along the tunnel's initial direction,
+y to the left, z up, metres. The centerline is the paper's cubic (mmTunnel
+Eq. 1, n = 3) ``y = a0 + a1 x + a2 x^2 + a3 x^3`` with ``a0 = 0``.
+
+The cross-section is a circular arc of radius ``radius_m`` whose centre sits
+``center_height_m`` above the road; the road is a flat floor, centred on the
+centerline, carrying ``lanes`` lanes of ``lane_width_m``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+#: Wall materials the radar model knows a reflection loss for.
+WALL_MATERIALS = ("concrete", "shotcrete", "tile", "steel")
+
+
+def nearest_name(name: str, allowed) -> str:
+    """A hint ``" (did you mean 'x'?)"`` naming the closest allowed name, or ``""``."""
+    close = difflib.get_close_matches(name, list(allowed), n=1, cutoff=0.5)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _finite_positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"TunnelSpec.{name} must be a finite number > 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class TunnelSpec:
+    """A road tunnel: centerline, cross-section, lanes and the roads outside it.
+
+    All lengths in metres, speeds in m/s.
+
+    Attributes:
+        name: a label (the preset's name, or "custom").
+        length_m: tunnel length along the centerline (arc length), portal to portal.
+        centerline: (a0, a1, a2, a3) of y = a0 + a1 x + a2 x^2 + a3 x^3 (mmTunnel
+            Eq. 1), tunnel frame; a0 must be 0 (the origin is on the centerline).
+        radius_m: R_tunnel, radius of the circular cross-section.
+        center_height_m: H_center, height of the circle's centre above the road.
+        lanes: number of lanes, all in the direction of +s (one-way tunnel bore).
+        lane_width_m: width of each lane; the carriageway is centred on the
+            centerline and is ``lanes * lane_width_m`` wide.
+        speed_limit_mps: posted speed limit inside the tunnel and on its roads.
+        approach_m: length of the straight road before the entrance portal.
+        departure_m: length of the straight road after the exit portal.
+        wall_material: one of :data:`WALL_MATERIALS`.
+    """
+
+    length_m: float
+    centerline: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    radius_m: float = 5.5
+    center_height_m: float = 1.6
+    lanes: int = 2
+    lane_width_m: float = 4.0
+    speed_limit_mps: float = 80 / 3.6
+    approach_m: float = 200.0
+    departure_m: float = 150.0
+    wall_material: str = "concrete"
+    name: str = field(default="custom")
+
+    def __post_init__(self) -> None:
+        coeffs = tuple(float(c) for c in self.centerline)
+        if len(coeffs) != 4 or not all(math.isfinite(c) for c in coeffs):
+            raise ValueError(
+                f"TunnelSpec.centerline must be 4 finite numbers (a0, a1, a2, a3), "
+                f"got {self.centerline!r}"
+            )
+        object.__setattr__(self, "centerline", coeffs)
+        if coeffs[0] != 0.0:
+            raise ValueError(
+                "TunnelSpec.centerline[0] (a0) must be 0: the tunnel frame's origin is on "
+                f"the centerline at the entrance portal, got {coeffs[0]!r}"
+            )
+        for name in ("length_m", "radius_m", "lane_width_m", "speed_limit_mps",
+                     "approach_m", "departure_m"):
+            _finite_positive(name, getattr(self, name))
+        if not (math.isfinite(self.center_height_m) and 0 <= self.center_height_m < self.radius_m):
+            raise ValueError(
+                f"TunnelSpec.center_height_m must be in [0, radius_m={self.radius_m}) so the "
+                f"arc meets the road, got {self.center_height_m!r}"
+            )
+        if isinstance(self.lanes, bool) or not isinstance(self.lanes, int) or self.lanes < 1:
+            raise ValueError(f"TunnelSpec.lanes must be an integer >= 1, got {self.lanes!r}")
+        floor = 2 * self.floor_half_width_m
+        if self.lanes * self.lane_width_m > floor + 1e-9:
+            raise ValueError(
+                f"TunnelSpec.lanes * lane_width_m = {self.lanes * self.lane_width_m:.3f} m is "
+                f"wider than the tunnel floor at road level, 2*sqrt(R^2 - H_center^2) = "
+                f"{floor:.3f} m; allowed: lane_width_m <= {floor / self.lanes:.3f}"
+            )
+        if self.wall_material not in WALL_MATERIALS:
+            raise ValueError(
+                f"TunnelSpec.wall_material must be one of {WALL_MATERIALS}, got "
+                f"{self.wall_material!r}{nearest_name(str(self.wall_material), WALL_MATERIALS)}"
+            )
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"TunnelSpec.name must be a non-empty string, got {self.name!r}")
+        # Curvature: every point of the tunnel has a unique road frame (s, n) only
+        # if the radius of curvature exceeds the largest |n| inside the tunnel.
+        rho = self.min_curvature_radius_m
+        if rho <= 2 * self.floor_half_width_m:
+            raise ValueError(
+                f"TunnelSpec.centerline is too sharply curved: its smallest radius of curvature "
+                f"is {rho:.1f} m; allowed: > {2 * self.floor_half_width_m:.1f} m (twice the "
+                f"half-width of the floor, so lanes and the road frame stay well defined)"
+            )
+
+    # -- derived constants (cached; pure functions of the fields) -------------------
+
+    @property
+    def floor_half_width_m(self) -> float:
+        """Lateral offset where the cross-section arc meets the road, sqrt(R^2 - H_center^2), m."""
+        return math.sqrt(self.radius_m**2 - self.center_height_m**2)
+
+    @property
+    def road_width_m(self) -> float:
+        """Width of the drivable carriageway, lanes * lane_width_m, m."""
+        return self.lanes * self.lane_width_m
+
+    @property
+    def arc_span_rad(self) -> float:
+        """Angular span of the roof arc above the road: 2 pi - 2 arccos(H_center / R)
+        (mmTunnel Eq. 2 with N = 1), radians."""
+        return 2 * math.pi - 2 * math.acos(self.center_height_m / self.radius_m)
+
+    @cached_property
+    def x_end(self) -> float:
+        """Tunnel-frame x of the exit portal (where the arc length reaches length_m), m."""
+        from .geometry import x_of_s_cubic
+
+        return float(x_of_s_cubic(self.centerline, np.array([self.length_m]))[0])
+
+    @cached_property
+    def min_curvature_radius_m(self) -> float:
+        """Smallest radius of curvature of the centerline over the tunnel, m (inf if straight)."""
+        a = self.centerline
+        # Bound x_end from above by length_m (arc length >= chord in x).
+        x = np.linspace(0.0, self.length_m, 2001)
+        d1 = a[1] + 2 * a[2] * x + 3 * a[3] * x**2
+        d2 = 2 * a[2] + 6 * a[3] * x
+        kappa = np.abs(d2) / (1 + d1**2) ** 1.5
+        kmax = float(kappa.max())
+        return math.inf if kmax == 0 else 1.0 / kmax
+
+    # -- serialization -----------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict of the fields (TOML/JSON friendly)."""
+        d = dataclasses.asdict(self)
+        d["centerline"] = list(self.centerline)
+        return d
+
+    @classmethod
+    def from_dict(cls, table: dict[str, Any], where: str = "tunnel") -> "TunnelSpec":
+        """Build from a dict/TOML table; an unknown key is a ValueError naming the
+        key and the nearest valid one."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        for key in table:
+            if key not in names:
+                raise ValueError(
+                    f"[{where}] unknown key {key!r}{nearest_name(key, names)}; "
+                    f"allowed: {', '.join(names)}"
+                )
+        if "length_m" not in table:
+            raise ValueError(f"[{where}] missing required key 'length_m'")
+        kw = dict(table)
+        if "centerline" in kw:
+            kw["centerline"] = tuple(kw["centerline"])
+        return cls(**kw)
+
+    def to_toml(self) -> str:
+        """The spec as a TOML document (floats written exactly, by repr)."""
+        return tomli_w.dumps(self.to_dict())
+
+    @classmethod
+    def from_toml(cls, text: str) -> "TunnelSpec":
+        """Inverse of :meth:`to_toml`. Accepts a bare table or one under ``[tunnel]``."""
+        data = tomllib.loads(text)
+        if set(data) == {"tunnel"} and isinstance(data["tunnel"], dict):
+            data = data["tunnel"]
+        return cls.from_dict(data)
+
+    def content_hash(self) -> str:
+        """sha256 (hex) of the canonical JSON of the fields: equal specs, equal hashes."""
+        blob = json.dumps(self.to_dict(), sort_keys=True, allow_nan=False)
+        return hashlib.sha256(blob.encode()).hexdigest()

@@ -1,0 +1,137 @@
+"""The ``tunnel-twin`` command line.
+
+Subcommands so far: ``presets`` (the tunnel presets as TOML), ``network`` (build a
+preset's or a TOML file's SUMO network and print its path) and ``demo`` (build the
+three presets and run 60 s of traffic in each, printing a summary). The twin
+issue adds ``run``, ``compare``, ``suite``, ``plot``; the detector issue ``model``
+and ``detect``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from sumo_networks import (Demand, Flow, TunnelSpec, build_network, cars, occlusion, preset,
+                           preset_names, public_dense)
+from sumo_networks.simulation import Simulation
+
+#: The paper's sensing stretch, metres from the radar along the road (mmTunnel 3.1).
+SENSING_RANGE_M = (50.0, 350.0)
+
+
+def load_tunnel(arg: str) -> TunnelSpec:
+    """A preset name or the path of a TOML file holding a TunnelSpec table."""
+    path = Path(arg)
+    if path.suffix == ".toml" or path.exists():
+        if not path.exists():
+            raise SystemExit(f"tunnel file not found: {path}")
+        try:
+            return TunnelSpec.from_toml(path.read_text())
+        except ValueError as exc:
+            raise SystemExit(f"{path}: {exc}") from None
+    try:
+        return preset(arg)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
+
+
+def demo_demands() -> dict[str, Demand]:
+    """The demo's traffic: Occlusion with background flows in the straight tunnel,
+    Cars plus light flows in the curved one, dense congested traffic in the public one."""
+    background = (Flow("car", 300.0, begin_s=5.0), Flow("box_truck", 40.0, begin_s=5.0))
+    return {
+        "straight": Demand(vehicles=occlusion("entrance"), flows=background),
+        "curved": Demand(vehicles=cars(2), flows=background),
+        "public": public_dense(),
+    }
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    lo, hi = SENSING_RANGE_M
+    rows = []
+    for name, demand in demo_demands().items():
+        spec = preset(name)
+        t0 = time.perf_counter()
+        net = build_network(spec)
+        t_net = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        max_in_range, vehicle_steps, seen = 0, 0, set()
+        with Simulation(net, demand, seed=args.seed, duration_s=args.duration) as sim:
+            for _, st in sim.run():
+                in_range = (st["s"] >= lo) & (st["s"] <= hi)
+                max_in_range = max(max_in_range, int(in_range.sum()))
+                vehicle_steps += len(st)
+                seen.update(st["id"].tolist())
+            stats = sim.stats()
+        wall = time.perf_counter() - t0
+        rows.append(dict(
+            preset=name, length_m=spec.length_m, vehicles=len(seen),
+            max_in_sensing_range=max_in_range,
+            flow_asked_per_hour=round(stats["flow_asked_per_hour"]),
+            flow_achieved_per_hour=round(stats["flow_achieved_per_hour"]),
+            teleports=stats["teleports"], collisions=stats["collisions"],
+            emergency_braking=stats["warnings_emergency_braking"],
+            network_build_s=round(t_net, 3), sumo_s=round(wall, 3),
+            us_per_vehicle_step=round(1e6 * wall / max(vehicle_steps, 1), 1),
+            net_file=str(net.net_file),
+        ))
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"tunnel-twin demo: {args.duration:.0f} s of SUMO traffic per preset, seed {args.seed}")
+    print(f"(vehicles in the sensing stretch = box centre {lo:.0f}-{hi:.0f} m from the entrance)\n")
+    cols = ["preset", "length_m", "vehicles", "max_in_sensing_range", "flow_asked_per_hour",
+            "flow_achieved_per_hour", "teleports", "collisions", "emergency_braking",
+            "us_per_vehicle_step"]
+    heads = ["preset", "length m", "vehicles", "max in range", "asked veh/h", "achieved veh/h",
+             "teleports", "collisions", "emerg. brake", "us/veh-step"]
+    widths = [max(len(h), *(len(str(r[c])) for r in rows)) for h, c in zip(heads, cols)]
+    print("  ".join(h.ljust(w) for h, w in zip(heads, widths)))
+    for r in rows:
+        print("  ".join(str(r[c]).ljust(w) for c, w in zip(cols, widths)))
+    print("\nnetworks:", *(r["net_file"] for r in rows), sep="\n  ")
+    return 0
+
+
+def cmd_presets(args: argparse.Namespace) -> int:
+    for name in preset_names():
+        print(f"[{name}]")
+        print(preset(name).to_toml())
+    return 0
+
+
+def cmd_network(args: argparse.Namespace) -> int:
+    spec = load_tunnel(args.tunnel)
+    print(build_network(spec).net_file)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tunnel-twin", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("demo", help="build the three preset networks and run traffic in each")
+    d.add_argument("--duration", type=float, default=60.0, help="seconds per preset (60)")
+    d.add_argument("--seed", type=int, default=1)
+    d.add_argument("--json", action="store_true", help="print the summary as JSON")
+    d.set_defaults(func=cmd_demo)
+    s = sub.add_parser("presets", help="print the tunnel presets as TOML")
+    s.set_defaults(func=cmd_presets)
+    n = sub.add_parser("network", help="build (or reuse) a SUMO network, print its path")
+    n.add_argument("tunnel", help="a preset name or a TOML file with a TunnelSpec table")
+    n.set_defaults(func=cmd_network)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "duration", 1.0) <= 0:
+        raise SystemExit(f"--duration must be > 0, got {args.duration}")
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
