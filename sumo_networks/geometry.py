@@ -26,6 +26,7 @@ from .spec import TunnelSpec
 # scipy.integrate.quad in the tests).
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(24)
 _NEWTON_ITER = 12
+_NEWTON_TOL_M = 1e-11  # stop once every Newton step is below this
 
 
 def _d1(a, x):
@@ -58,7 +59,10 @@ def x_of_s_cubic(a, s) -> np.ndarray:
     s = np.asarray(s, dtype=float)
     x = s.copy()
     for _ in range(_NEWTON_ITER):
-        x = x - (s_of_x_cubic(a, x) - s) / np.sqrt(1.0 + _d1(a, x) ** 2)
+        dx = (s_of_x_cubic(a, x) - s) / np.sqrt(1.0 + _d1(a, x) ** 2)
+        x = x - dx
+        if not np.any(np.abs(dx) > _NEWTON_TOL_M):
+            break
     return x
 
 
@@ -162,7 +166,10 @@ def tunnel_to_road(spec: TunnelSpec, x, y) -> tuple[np.ndarray, np.ndarray]:
         d1 = _d1(a, u)
         g = (u - x) + (f - y) * d1
         dg = 1.0 + d1 * d1 + (f - y) * _d2(a, u)
-        u = u - g / dg
+        du = g / dg
+        u = u - du
+        if not np.any(np.abs(du) > _NEWTON_TOL_M):
+            break
     f = _poly(a, u)
     d1 = _d1(a, u)
     norm = np.sqrt(1.0 + d1 * d1)

@@ -25,7 +25,7 @@ from . import geometry
 from .spec import TunnelSpec
 
 #: Bump when the generated XML changes, so old cache entries are not reused.
-NETWORK_FORMAT_VERSION = 1
+NETWORK_FORMAT_VERSION = 2
 EDGES = ("approach", "tunnel", "departure")
 _SAGITTA_TOL_M = 0.01
 _MAX_SPACING_M = 10.0
@@ -162,6 +162,7 @@ def build_network(spec: TunnelSpec, cache_dir: Path | None = None) -> Network:
             "--no-internal-links", "true",
             "--geometry.remove", "false",
             "--no-warnings", "false",
+            "--precision", "3",
         ], cwd=tmp)
         try:
             os.rename(tmp, final)

@@ -1,0 +1,186 @@
+"""Running the real SUMO through libsumo: states, scenarios, determinism, congestion."""
+
+from __future__ import annotations
+
+import math
+
+import libsumo
+import numpy as np
+import pytest
+
+from sumo_networks import (Demand, Flow, Incident, LaneClosure, SpeedLimit, cars, congestion,
+                           occlusion, public_dense, trucks)
+from sumo_networks.simulation import (VEHICLE_STATE_DTYPE, Simulation, SimulationError,
+                                      navi_to_heading)
+
+SENSED = (50.0, 350.0)
+
+
+def run(net, demand, seed=1, duration_s=60.0, **kw):
+    """All states of a run, one structured array with a 't' column."""
+    frames = []
+    with Simulation(net, demand, seed=seed, duration_s=duration_s, **kw) as sim:
+        for t, st in sim.run():
+            frames.append((t, st))
+        stats = sim.stats()
+    return frames, stats
+
+
+def by_id(states, vid):
+    return states[states["id"] == vid]
+
+
+def test_navigation_angle_conversion_known_values():
+    np.testing.assert_allclose(navi_to_heading([0.0, 90.0, 180.0, 270.0, 45.0]),
+                               [math.pi / 2, 0.0, -math.pi / 2, math.pi, math.pi / 4], atol=1e-12)
+
+
+def test_box_centre_is_front_bumper_minus_half_length(networks):
+    demand = Demand(vehicles=cars(1) + trucks(1))
+    checked = 0
+    with Simulation(networks["curved"], demand, seed=1, duration_s=40.0) as sim:
+        for t, st in sim.run():
+            for row in st:
+                fx, fy = libsumo.vehicle.getPosition(row["id"])
+                ang = math.radians(90.0 - libsumo.vehicle.getAngle(row["id"]))
+                assert row["x"] == pytest.approx(fx - row["length"] / 2 * math.cos(ang), abs=1e-9)
+                assert row["y"] == pytest.approx(fy - row["length"] / 2 * math.sin(ang), abs=1e-9)
+                checked += 1
+    assert checked > 300
+    assert st.dtype == VEHICLE_STATE_DTYPE
+
+
+def test_states_follow_the_curved_lane(networks):
+    frames, _ = run(networks["curved"], Demand(vehicles=cars(1)), duration_s=40.0)
+    st = np.concatenate([s for _, s in frames])
+    inside = st[(st["s"] > 10) & (st["s"] < 490)]
+    assert len(inside) > 200
+    # right lane centre is at n = -2.0; the box centre follows it within SUMO's polyline
+    assert np.abs(inside["n"] + 2.0).max() < 0.1
+    assert set(np.unique(inside["vclass"])) == {"car"}
+    assert (inside["length"] == 4.5).all() and (inside["height"] == 1.5).all()
+
+
+def test_scenario_cars(networks):
+    frames, stats = run(networks["straight"], Demand(vehicles=cars(2)))
+    counts = [((s["s"] > 0) & (s["s"] < 500)).sum() for _, s in frames]
+    assert max(counts) == 2
+    assert stats["collisions"] == 0
+
+
+def test_scenario_trucks(networks):
+    frames, _ = run(networks["straight"], Demand(vehicles=trucks(3)))
+    st = np.concatenate([s for _, s in frames])
+    assert set(np.unique(st["vclass"])) == {"box_truck", "tractor_trailer", "flatbed"}
+    counts = [((s["s"] > 0) & (s["s"] < 500)).sum() for _, s in frames]
+    assert max(counts) == 3
+
+
+def test_scenario_congestion_gap_under_2m_below_10kmh(networks):
+    frames, stats = run(networks["straight"], Demand(vehicles=congestion()), duration_s=120.0)
+    ok = []
+    for _, st in frames:
+        if len(st) != 2:
+            ok.append(False)
+            continue
+        lead, follow = by_id(st, "script0")[0], by_id(st, "script1")[0]
+        gap = (lead["s"] - lead["length"] / 2) - (follow["s"] + follow["length"] / 2)
+        ok.append(lead["lane"] == follow["lane"] and 0 < gap < 2.0
+                  and max(lead["speed"], follow["speed"]) < 10 / 3.6 and follow["s"] > 0)
+    # longest continuous stretch inside the tunnel
+    best = run_len = 0
+    for flag in ok:
+        run_len = run_len + 1 if flag else 0
+        best = max(best, run_len)
+    assert best * 0.1 >= 60.0, best
+    assert stats["collisions"] == 0
+
+
+@pytest.mark.parametrize("radar_at", ["entrance", "exit"])
+def test_scenario_occlusion_car_stays_hidden_behind_the_truck(networks, radar_at):
+    frames, _ = run(networks["straight"], Demand(vehicles=occlusion(radar_at, gap_m=5.0)))
+    seen = 0
+    for _, st in frames:
+        if len(st) != 2:
+            continue
+        car, truck = st[st["vclass"] == "car"][0], st[st["vclass"] == "box_truck"][0]
+        if not (0 < min(car["s"], truck["s"]) and max(car["s"], truck["s"]) < 500):
+            continue
+        seen += 1
+        assert car["lane"] == truck["lane"]
+        if radar_at == "entrance":   # radar at s = 0: the car is farther, beyond the truck
+            assert car["s"] > truck["s"]
+        else:                        # radar at s = 500: the car is farther, behind the truck
+            assert car["s"] < truck["s"]
+        gap = abs(car["s"] - truck["s"]) - (car["length"] + truck["length"]) / 2
+        assert 4.0 < gap < 10.0
+    assert seen > 250
+
+
+def test_public_dense_reaches_12_vehicles_in_the_sensing_stretch(networks):
+    frames, stats = run(networks["public"], public_dense(), seed=3, duration_s=300.0)
+    counts = np.array([((s["s"] >= SENSED[0]) & (s["s"] <= SENSED[1])).sum() for _, s in frames])
+    assert counts.max() >= 12
+    assert stats["collisions"] == 0
+    assert stats["flow_asked_per_hour"] > 0 and stats["flow_achieved_per_hour"] > 0
+
+
+def _all_states(frames):
+    return np.concatenate([s for _, s in frames])
+
+
+def test_same_seed_bit_identical_different_seed_different(networks):
+    demand = Demand(flows=(Flow("car", 1800.0), Flow("box_truck", 300.0)))
+    a, _ = run(networks["public"], demand, seed=11, duration_s=60.0)
+    b, _ = run(networks["public"], demand, seed=11, duration_s=60.0)
+    c, _ = run(networks["public"], demand, seed=12, duration_s=60.0)
+    sa, sb, sc = _all_states(a), _all_states(b), _all_states(c)
+    assert sa.tobytes() == sb.tobytes()
+    assert len(sa) > 1000
+    assert len(sa) != len(sc) or sa.tobytes() != sc.tobytes()
+
+
+def test_subscriptions_read_the_same_states_as_getters(networks):
+    demand = Demand(flows=(Flow("car", 1800.0),))
+    a, _ = run(networks["straight"], demand, seed=5, duration_s=30.0, reader="getters")
+    b, _ = run(networks["straight"], demand, seed=5, duration_s=30.0, reader="subscriptions")
+    assert _all_states(a).tobytes() == _all_states(b).tobytes()
+
+
+def test_only_one_libsumo_instance_per_process(networks):
+    demand = Demand(vehicles=cars(1))
+    with Simulation(networks["straight"], demand, seed=1, duration_s=10.0):
+        with pytest.raises(SimulationError, match="only one per process"):
+            Simulation(networks["straight"], demand, seed=2, duration_s=10.0).start()
+    # after closing, a new one starts
+    with Simulation(networks["straight"], demand, seed=2, duration_s=1.0) as sim:
+        assert len(sim.step()) >= 0
+
+
+def test_overload_reports_backlog_and_flow_achieved(networks):
+    demand = Demand(flows=(Flow("car", 6000.0), Flow("tractor_trailer", 1000.0)))
+    _, stats = run(networks["straight"], demand, seed=1, duration_s=120.0)
+    assert stats["max_pending"] > 10
+    assert stats["flow_achieved_per_hour"] < 0.85 * stats["flow_asked_per_hour"]
+    assert stats["flow_nominal_per_hour"] == 7000.0
+
+
+def test_speed_limit_and_lane_closure_are_obeyed(networks):
+    demand = Demand(flows=(Flow("car", 2400.0),),
+                    events=(SpeedLimit("departure", 5.0, 20.0), LaneClosure("departure", 1, 0.0)))
+    frames, _ = run(networks["straight"], demand, seed=2, duration_s=120.0)
+    st = np.concatenate([s for t, s in frames if t > 60])
+    dep = st[st["s"] > 520]           # well inside the departure road
+    assert len(dep) > 50
+    assert dep["speed"].max() <= 5.0 * 1.2 + 1e-9   # speedFactor may exceed the limit by ~20 %
+    assert (dep["lane"] == 0).all()
+
+
+def test_incident_vehicle_stands_still(networks):
+    demand = Demand(events=(Incident(lane=1, s_m=200.0, begin_s=1.0, duration_s=30.0),))
+    frames, _ = run(networks["straight"], demand, seed=1, duration_s=20.0)
+    st = np.concatenate([s for t, s in frames if t > 5])
+    assert len(st) > 100
+    assert (st["speed"] == 0).all()
+    assert np.allclose(st["s"], 200.0 - 4.5 / 2, atol=0.05)
+    assert (st["lane"] == 1).all()
