@@ -1,0 +1,154 @@
+"""Vehicles as boxes with scattering centres, and vectorized segment-box occlusion.
+
+Box frame of a vehicle: u along its heading, v to its left, z up from the road;
+the box spans |u| <= L/2, |v| <= W/2, 0 <= z <= H around its centre.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+#: Total RCS per class, m^2 (77 GHz, rear/front aspect; cars ~10 dBsm, trucks 20+ dBsm:
+#: Kamel et al. 2017 / Mosaic Table 3 ranges), split evenly over the class's centres.
+CLASS_RCS_M2 = {"car": 10.0, "suv": 15.0, "flatbed": 60.0, "box_truck": 100.0,
+                "tractor_trailer": 150.0}
+DEFAULT_RCS_M2 = 10.0
+#: How far out of its face a scattering centre sits, m (keeps it off its own box).
+SURFACE_OFFSET_M = 0.02
+#: visible_fraction below this = occluded (the paper's "almost fully occluded").
+OCCLUDED_BELOW = 0.25
+
+# Template rows: (u_frac, v_frac, z_frac, z_abs, face) with u_frac measured towards the
+# radar-facing end (+0.5 = that end) and v_frac towards the radar-facing side.
+# face: 0 end face, 1 side face. z = z_frac * H + z_abs.
+_END = [(0.5, v, 0.0, 0.3, 0) for v in (-0.35, 0.0, 0.35)] \
+    + [(0.5, v, 0.6, 0.0, 0) for v in (-0.35, 0.0, 0.35)] \
+    + [(0.5, v, 1.0, 0.0, 0) for v in (-0.3, 0.3)]            # roof edge of the end
+_WHEELS = [(u, 0.5, 0.0, 0.35, 1) for u in (0.33, -0.33)]      # wheel houses
+
+
+def class_template(length_m: float, height_m: float) -> np.ndarray:
+    """(K, 5) scattering-centre template of a box of this length and height: end face
+    at three heights (a fourth for tall vehicles), roof edge, wheel houses and one
+    side centre every ~3 m. So a car gets 12 centres, a 12 m truck 17."""
+    rows = list(_END) + list(_WHEELS)
+    if height_m > 2.5:
+        rows += [(0.5, v, 0.9, 0.0, 0) for v in (-0.35, 0.0, 0.35)]
+    n_side = max(2, int(round(length_m / 3.0)))
+    rows += [(u, 0.5, 0.5, 0.0, 1) for u in np.linspace(-0.4, 0.4, n_side)]
+    return np.array(rows, dtype=float)
+
+
+@lru_cache(maxsize=64)
+def _template(length_m: float, height_m: float) -> np.ndarray:
+    tpl = class_template(length_m, height_m)
+    tpl.setflags(write=False)
+    return tpl
+
+
+def scattering_centres(vehicles: np.ndarray, radar_xyz: np.ndarray):
+    """Scattering centres on the radar-facing faces of each vehicle box.
+
+    Args:
+        vehicles: structured array with x, y (box centre, tunnel frame, m), heading
+            (rad CCW from +x), speed (m/s), length, width, height (m), vclass.
+        radar_xyz: (3,) radar position, tunnel frame, m.
+
+    Returns:
+        xyz (P, 3) positions, m; owner (P,) vehicle row; rcs (P,) m^2 (at normal
+        incidence); vel (P, 3) velocity, m/s (the vehicle's; yaw rate neglected);
+        normal (P, 3) outward unit normal of the face the centre sits on.
+
+    A centre's RCS falls with the angle psi between a ray and its face normal as
+    cos^2(psi) per pair of legs (:func:`aspect_gain`): a flank seen at grazing
+    incidence returns almost nothing, as a flat panel does.
+    """
+    V = len(vehicles)
+    if V == 0:
+        return (np.zeros((0, 3)), np.zeros(0, int), np.zeros(0), np.zeros((0, 3)),
+                np.zeros((0, 3)))
+    h = vehicles["heading"]
+    cu, su = np.cos(h), np.sin(h)
+    dx = radar_xyz[0] - vehicles["x"]
+    dy = radar_xyz[1] - vehicles["y"]
+    e = np.where(dx * cu + dy * su >= 0, 1.0, -1.0)      # radar-facing end: +1 front
+    sd = np.where(-dx * su + dy * cu >= 0, 1.0, -1.0)    # radar-facing side: +1 left
+    length, width, height = vehicles["length"], vehicles["width"], vehicles["height"]
+    tpls = [_template(float(a), float(b)) for a, b in zip(length, height)]
+    counts = np.array([len(x) for x in tpls])
+    tpl = np.concatenate(tpls)
+    owner = np.repeat(np.arange(V), counts)
+    E, S, L, W, H = e[owner], sd[owner], length[owner], width[owner], height[owner]
+    end = tpl[:, 4] == 0
+    roof = tpl[:, 2] == 1.0
+    u = tpl[:, 0] * L * E + np.where(end, SURFACE_OFFSET_M * E, 0.0)
+    v = tpl[:, 1] * W * S + np.where(end, 0.0, SURFACE_OFFSET_M * S)
+    z = np.minimum(tpl[:, 2] * H + tpl[:, 3], H) + np.where(roof, SURFACE_OFFSET_M, 0.0)
+    c, s = cu[owner], su[owner]
+    xyz = np.stack([vehicles["x"][owner] + u * c - v * s,
+                    vehicles["y"][owner] + u * s + v * c, z], axis=1)
+    # outward normal of the face each centre sits on (roof edges: end + up)
+    nu = np.where(end, E, 0.0)
+    nv = np.where(end, 0.0, S)
+    nz = np.where(roof, 1.0, 0.0)
+    normal = np.stack([nu * c - nv * s, nu * s + nv * c, nz], axis=1)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    total = np.array([CLASS_RCS_M2.get(str(k), DEFAULT_RCS_M2) for k in vehicles["vclass"]])
+    rcs = (total / counts)[owner]
+    speed = vehicles["speed"][owner]
+    vel = np.stack([speed * c, speed * s, np.zeros(len(owner))], axis=1)
+    return xyz, owner, rcs, vel, normal
+
+
+def aspect_gain(normal: np.ndarray, p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Aspect factor of centres at ``p`` with face ``normal`` for a path arriving from
+    ``a`` and leaving towards ``b`` (all (K, 3)): cos(psi_a) cos(psi_b), clipped at 0
+    (cos^2 psi when monostatic). Dimensionless power factor."""
+    da = a - p
+    db = b - p
+    ca = np.einsum("ij,ij->i", normal, da) / np.linalg.norm(da, axis=1)
+    cb = np.einsum("ij,ij->i", normal, db) / np.linalg.norm(db, axis=1)
+    return np.clip(ca, 0.0, None) * np.clip(cb, 0.0, None)
+
+
+def segments_blocked(a: np.ndarray, b: np.ndarray, vehicles: np.ndarray,
+                     eps: float = 1e-6) -> np.ndarray:
+    """Which segments a->b pass through any vehicle box (slab test, vectorized).
+
+    Args:
+        a, b: (S, 3) segment end points, tunnel frame, m.
+        vehicles: structured array (x, y, heading, length, width, height).
+        eps: parametric tolerance at both ends (end points on a surface do not count).
+
+    Returns:
+        (S,) bool, True where some box is crossed strictly between the ends.
+    """
+    S = len(a)
+    if S == 0 or len(vehicles) == 0:
+        return np.zeros(S, bool)
+    h = vehicles["heading"]
+    cu, su = np.cos(h), np.sin(h)
+    half = np.stack([vehicles["length"] / 2, vehicles["width"] / 2,
+                     vehicles["height"] / 2], axis=1)               # (B, 3)
+    centre = np.stack([vehicles["x"], vehicles["y"], vehicles["height"] / 2], axis=1)
+    d = a[:, None, :] - centre[None, :, :]                         # (S, B, 3)
+    r = b - a                                                      # (S, 3)
+    # rotate into each box frame
+    pu = d[..., 0] * cu + d[..., 1] * su
+    pv = -d[..., 0] * su + d[..., 1] * cu
+    pz = d[..., 2]
+    ru = r[:, None, 0] * cu + r[:, None, 1] * su
+    rv = -r[:, None, 0] * su + r[:, None, 1] * cu
+    rz = np.broadcast_to(r[:, None, 2], ru.shape)
+    tmin = np.full(pu.shape, -np.inf)
+    tmax = np.full(pu.shape, np.inf)
+    for p, q, hk in ((pu, ru, half[:, 0]), (pv, rv, half[:, 1]), (pz, rz, half[:, 2])):
+        q = np.where(np.abs(q) < 1e-12, 1e-12, q)
+        t1 = (-hk - p) / q
+        t2 = (hk - p) / q
+        tmin = np.maximum(tmin, np.minimum(t1, t2))
+        tmax = np.minimum(tmax, np.maximum(t1, t2))
+    hit = (tmin < tmax) & (tmax > eps) & (tmin < 1 - eps)
+    return hit.any(axis=1)

@@ -1,0 +1,192 @@
+"""Radar specification and pose.
+
+Defaults are those of a commercial far-range 77 GHz traffic radar of the kind
+the paper used (mmTunnel Section 3.1: a roadside traffic radar at 5.1 m, 10
+frames/s, sensing 50-350 m, range resolution 2 m); where the paper is silent
+the figure is a typical data-sheet value, said so beside it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass
+
+import tomli_w
+
+from sumo_networks.spec import nearest_name
+
+
+def _from_dict(cls, table: dict, where: str):
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in table:
+        if key not in names:
+            raise ValueError(f"[{where}] unknown key {key!r}{nearest_name(key, names)}; "
+                             f"allowed: {', '.join(names)}")
+    return cls(**table)
+
+
+@dataclass(frozen=True)
+class RadarSpec:
+    """What the radar can do. Lengths m, angles rad, speeds m/s, powers dB.
+
+    Power is given as one reference: ``snr_ref_db`` is the mean SNR of a direct
+    return from a ``rcs_ref_m2`` scatterer at ``range_ref_m`` (this folds carrier,
+    transmit power, antenna gains and noise figure of the radar equation into one
+    calibrated figure, as a data sheet's detection range does).
+    """
+
+    carrier_hz: float = 77e9              # 76-81 GHz automotive/traffic band
+    snr_ref_db: float = 40.0              # 1 m^2 at 100 m; gives ~19 dB at 350 m (data-sheet
+    range_ref_m: float = 100.0            # detection of cars beyond 350 m)
+    rcs_ref_m2: float = 1.0
+    pfa: float = 1e-6                     # CFAR false-alarm probability per cell (typical)
+    # detection threshold on SNR for a square-law detector: T = -ln(Pfa) (11.4 dB)
+    range_res_m: float = 2.0              # the paper's radar (Section 2.3.3)
+    azimuth_res_rad: float = math.radians(1.0)   # 1 deg: typical far-range traffic radar
+    doppler_res_mps: float = 0.25         # typical (FMCW chirp-train length)
+    range_noise_m: float = 0.25           # measurement noise std devs (sub-cell
+    azimuth_noise_rad: float = math.radians(0.15)  # interpolation), typical
+    doppler_noise_mps: float = 0.05
+    azimuth_fov_rad: float = math.radians(18.0)    # full width; far-range radars +-9 deg
+    min_range_m: float = 30.0             # gating; the twin scores 50-350 m
+    max_range_m: float = 400.0
+    frame_rate_hz: float = 10.0           # the paper's 10 FPS
+    static_filter_mps: float = 0.3        # points with |v_d| below are dropped: a stopped
+    #                                       vehicle vanishes from the point cloud
+    max_points: int = 512                 # per frame, strongest kept (typical firmware limit)
+    clutter_per_frame: float = 1.0        # mean false alarms per frame passing the filter
+    ideal: bool = False                   # exact geometry: no noise/quantization/merging/
+    #                                       fluctuation/clutter, fixed threshold
+    azimuth_mode: str = "arrival"         # order-2 azimuth: "arrival" or "mimo" (mean of
+    #                                       departure and arrival, Mosaic Section 3)
+    wall_model: str = "specular"          # "specular" image method or "relay" scatterer
+    road_bounces: bool = False            # road-surface facets as reflectors
+    roughness_lobe_rad: float = 0.0       # rough walls (Mosaic 2.4): besides the specular
+    roughness_loss_db: float = 10.0       # facet, its neighbours in the branch scatter too,
+    #                                       down by loss + a Gaussian lobe of this width; 0 off
+    orders: tuple[int, ...] = (1, 2, 3)
+
+    def __post_init__(self):
+        object.__setattr__(self, "orders", tuple(int(o) for o in self.orders))
+        for name in ("carrier_hz", "range_ref_m", "rcs_ref_m2", "range_res_m",
+                     "azimuth_res_rad", "doppler_res_mps", "azimuth_fov_rad", "max_range_m",
+                     "frame_rate_hz"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"RadarSpec.{name} must be a finite number > 0, got {v!r}")
+        for name in ("range_noise_m", "azimuth_noise_rad", "doppler_noise_mps",
+                     "static_filter_mps", "clutter_per_frame", "min_range_m", "roughness_lobe_rad",
+                     "roughness_loss_db"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"RadarSpec.{name} must be a finite number >= 0, got {v!r}")
+        if not 0 < self.pfa < 1:
+            raise ValueError(f"RadarSpec.pfa must be in (0, 1), got {self.pfa!r}")
+        if self.min_range_m >= self.max_range_m:
+            raise ValueError("RadarSpec.min_range_m must be < max_range_m")
+        if self.azimuth_fov_rad >= 2 * math.pi:
+            raise ValueError("RadarSpec.azimuth_fov_rad must be < 2 pi")
+        if not (isinstance(self.max_points, int) and self.max_points > 0):
+            raise ValueError(f"RadarSpec.max_points must be an integer > 0, got {self.max_points!r}")
+        if self.azimuth_mode not in ("arrival", "mimo"):
+            raise ValueError(f"RadarSpec.azimuth_mode must be 'arrival' or 'mimo', got "
+                             f"{self.azimuth_mode!r}")
+        if self.wall_model not in ("specular", "relay"):
+            raise ValueError(f"RadarSpec.wall_model must be 'specular' or 'relay', got "
+                             f"{self.wall_model!r}")
+        if not set(self.orders) <= {1, 2, 3} or not self.orders:
+            raise ValueError(f"RadarSpec.orders must be a non-empty subset of (1, 2, 3), got "
+                             f"{self.orders!r}")
+
+    @property
+    def threshold_db(self) -> float:
+        """Detection threshold on SNR, dB: 10 log10(-ln Pfa) (square-law detector)."""
+        return 10 * math.log10(-math.log(self.pfa))
+
+    @property
+    def wavelength_m(self) -> float:
+        return 299_792_458.0 / self.carrier_hz
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["orders"] = list(self.orders)
+        return d
+
+    @classmethod
+    def from_dict(cls, table: dict, where: str = "radar") -> "RadarSpec":
+        return _from_dict(cls, table, where)
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(self.to_dict())
+
+    @classmethod
+    def from_toml(cls, text: str) -> "RadarSpec":
+        return cls.from_dict(tomllib.loads(text))
+
+
+@dataclass(frozen=True)
+class RadarPose:
+    """Where the radar is: position (tunnel frame, m) and yaw (rad CCW from +x) of its
+    boresight; the boresight is horizontal."""
+
+    x: float
+    y: float
+    z: float
+    yaw: float
+
+    def __post_init__(self):
+        for name in ("x", "y", "z", "yaw"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"RadarPose.{name} must be a finite number, got {v!r}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, table: dict, where: str = "radar.pose") -> "RadarPose":
+        return _from_dict(cls, table, where)
+
+
+PLACEMENTS = ("entrance", "exit", "wall")
+
+
+def placement_pose(spec, placement: str, height_m: float = 5.1,
+                   wall_offset_m: float | None = None) -> RadarPose:
+    """The pose of a named placement in tunnel ``spec`` (a TunnelSpec).
+
+    * ``entrance``: at the entrance portal (s = 0) on the axis, looking along +s.
+    * ``exit``: at the exit portal (s = length) on the axis, looking back along -s.
+    * ``wall``: at the entrance on the upper left side wall (the public tunnel),
+      looking along +s (the direction of traffic, as in mmTunnel Section 4.1);
+      its lateral offset is where the cross-section is ``height_m`` high, 0.3 m in
+      from the wall, unless ``wall_offset_m`` is given.
+
+    Raises ValueError for an unknown placement or a pose outside the cross-section.
+    """
+    from sumo_networks import geometry
+
+    if placement not in PLACEMENTS:
+        raise ValueError(f"radar placement must be one of {PLACEMENTS}, got "
+                         f"{placement!r}{nearest_name(str(placement), PLACEMENTS)}")
+    if placement == "exit":
+        s, n, flip = spec.length_m, 0.0, math.pi
+    elif placement == "entrance":
+        s, n, flip = 0.0, 0.0, 0.0
+    else:
+        dz = height_m - spec.center_height_m
+        if abs(dz) >= spec.radius_m:
+            raise ValueError(f"radar height_m={height_m} is outside the cross-section")
+        n = wall_offset_m if wall_offset_m is not None else (
+            math.sqrt(spec.radius_m**2 - dz**2) - 0.3)
+        s, flip = 0.0, 0.0
+    if not bool(geometry.inside_cross_section(spec, n, height_m)):
+        raise ValueError(f"radar height_m={height_m} at lateral offset {n:.2f} m is outside "
+                         f"the tunnel cross-section (R={spec.radius_m}, "
+                         f"H_center={spec.center_height_m}); allowed heights: (0, "
+                         f"{float(geometry.roof_height(spec, n)):.2f}]")
+    x, y = geometry.road_to_tunnel(spec, s, n)
+    _, _, h = geometry.centerline_at_s(spec, s)
+    return RadarPose(float(x), float(y), float(height_m), float(h) + flip)
