@@ -81,35 +81,34 @@ def specular_points(radar: np.ndarray, points: np.ndarray, facets: Facets,
     seg_len = np.diff(edges)
     vn0, vz0 = vn[:-1], vz[:-1]
     rz = radar[2]
-    # flat (scatterer, sector) pairs
-    fp = np.repeat(np.arange(P), n_sec)
-    fs = np.tile(np.arange(n_sec), P)
-    seg = np.zeros(len(fp), dtype=np.intp)
+    pz_col = points[:, 2][:, None]
+    rows = np.arange(P)
 
-    def along(idx, sg):
-        """t and the along-segment coordinate u of Q for pairs idx in segments sg."""
-        k, i = fp[idx], fs[idx]
-        h_r = nu_n[i] * rn_all[sg] + nu_z[i] * rz - d[i]
-        h_p = nu_n[i] * pn_all[k, sg] + nu_z[i] * points[k, 2] - d[i]
-        tt = h_r / np.where(h_r + h_p == 0, 1e-300, h_r + h_p)
-        ra = ra_all[sg]
-        return h_r, h_p, tt, ra + tt * (pa_all[k, sg] - ra)
+    def section(sg):
+        """Dense (P, N): plane distances, t, chord coordinate w and along-segment
+        coordinate u of Q, each point seen in the frame of its segment sg[p]."""
+        rn, ra = rn_all[sg][:, None], ra_all[sg][:, None]
+        pn, pa = pn_all[rows, sg][:, None], pa_all[rows, sg][:, None]
+        h_r = nu_n * rn + (nu_z * rz - d)
+        h_p = nu_n * pn + (nu_z * pz_col - d)
+        tt = h_r / (h_r + h_p)
+        # Q = R + t (P' - R) in the section; along the chord, w = (R - V).e + t (P - R).e
+        # since the image P' - P is along the normal
+        w = ((rn - vn0) * en + (rz - vz0) * ez) + tt * ((pn - rn) * en + (pz_col - rz) * ez)
+        return h_r, h_p, tt, w, ra + tt * (pa - ra)
 
-    if n_seg > 1:
-        seg = _bisect_segments(lambda idx, sg: along(idx, sg)[3], edges,
-                               np.full(len(fp), radar_station), point_station[fp])
-    everything = np.arange(len(fp))
-    h_r, h_p, tt, u = along(everything, seg)
-    rn, pn, pz = rn_all[seg], pn_all[fp, seg], points[fp, 2]
-    # specular point Q = R + t (P' - R) in the section; its coordinate along the
-    # chord is w = (R - V).e + t (P - R).e, since the image P' - P is along the normal
-    w = (((rn - vn0[fs]) * en[fs] + (rz - vz0[fs]) * ez[fs])
-         + tt * ((pn - rn) * en[fs] + (pz - rz) * ez[fs]))
-    ok = ((h_r > 0) & (h_p > 0) & (w >= 0) & (w <= chord[fs]) & (u >= 0)
-          & (u <= seg_len[seg]))
-    ip, isec, seg_ok = fp[ok], fs[ok], seg[ok]
-    f = seg_ok * n_sec + isec
-    wf = w[ok] / chord[isec]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if n_seg == 1:
+            h_r, h_p, tt, w, u = section(np.zeros(P, dtype=np.intp))
+            ok = ((h_r > 0) & (h_p > 0) & (w >= 0) & (w <= chord) & (u >= 0)
+                  & (u <= seg_len[0]))
+            ip, isec = np.nonzero(ok)
+            f = isec
+            wf = w[ok] / chord[isec]
+        else:
+            ip, isec, f, wf = _search_curved(
+                section, points, radar_station, point_station, edges, seg_len, ra_all,
+                rn_all, pa_all, pn_all, nu_n, nu_z, d, rz, vn0, vz0, en, ez, chord)
     if (facets.sector < 0).any():  # road facets, one per segment: 3D test
         rip, rf, rwf = _road_pairs(radar, points, facets, point_station, radar_station)
         ip, f, wf = np.concatenate([ip, rip]), np.concatenate([f, rf]), np.concatenate([wf, rwf])
@@ -181,6 +180,50 @@ def _road_pairs(radar, points, facets: Facets, point_station, radar_station):
     img, q, t = _intersect(radar, points, facets.normal[f], facets.offset[f])
     ok, wf = _inside(radar, points, facets, f, q, t)
     return np.arange(P)[ok], f[ok], wf[ok]
+
+
+#: Prefilter margin on the chord coordinate, m: a sector is searched when its
+#: specular point, seen from five segments spread from the radar's to the point's,
+#: comes within this of its chord (the equality test against the plain 3D
+#: search checks it loses nothing).
+_PREFILTER_MARGIN_M = 0.5
+_PREFILTER_FRAMES = 5
+
+
+def _search_curved(section, points, radar_station, point_station, edges, seg_len, ra_all,
+                   rn_all, pa_all, pn_all, nu_n, nu_z, d, rz, vn0, vz0, en, ez, chord):
+    """(scatterer, sector) pairs of a segmented tunnel: prefilter densely in three
+    frames, then find each candidate's segment by bisection and test it exactly."""
+    P = len(points)
+    n_sec = len(chord)
+    seg_a = _segment_of(edges, np.full(P, radar_station))
+    seg_b = _segment_of(edges, point_station)
+    wmin = wmax = None
+    for k in range(_PREFILTER_FRAMES):
+        sg = seg_a + ((seg_b - seg_a) * k) // (_PREFILTER_FRAMES - 1)
+        w = section(sg)[3]
+        wmin = w if wmin is None else np.minimum(wmin, w)
+        wmax = w if wmax is None else np.maximum(wmax, w)
+    cand = (wmax >= -_PREFILTER_MARGIN_M) & (wmin <= chord + _PREFILTER_MARGIN_M)
+    fp, fs = np.nonzero(cand)
+
+    def along(idx, sg):
+        k, i = fp[idx], fs[idx]
+        h_r = nu_n[i] * rn_all[sg] + nu_z[i] * rz - d[i]
+        h_p = nu_n[i] * pn_all[k, sg] + nu_z[i] * points[k, 2] - d[i]
+        tt = h_r / (h_r + h_p)
+        ra = ra_all[sg]
+        return h_r, h_p, tt, ra + tt * (pa_all[k, sg] - ra)
+
+    seg = _bisect_segments(lambda idx, sg: along(idx, sg)[3], edges,
+                           np.full(len(fp), radar_station), point_station[fp])
+    h_r, h_p, tt, u = along(np.arange(len(fp)), seg)
+    rn, pn, pz = rn_all[seg], pn_all[fp, seg], points[fp, 2]
+    w = (((rn - vn0[fs]) * en[fs] + (rz - vz0[fs]) * ez[fs])
+         + tt * ((pn - rn) * en[fs] + (pz - rz) * ez[fs]))
+    ok = ((h_r > 0) & (h_p > 0) & (w >= 0) & (w <= chord[fs]) & (u >= 0)
+          & (u <= seg_len[seg]))
+    return fp[ok], fs[ok], seg[ok] * n_sec + fs[ok], w[ok] / chord[fs[ok]]
 
 
 def _bisect_segments(along, edges: np.ndarray, s_a: np.ndarray, s_b: np.ndarray) -> np.ndarray:

@@ -133,17 +133,21 @@ def test_specular_points_obey_the_law_of_reflection(spec):
 
 
 @pytest.mark.parametrize("spec", [STRAIGHT, CURVED], ids=["straight", "curved"])
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_section_search_equals_the_plain_3d_search(spec, seed):
-    """The fast search (2D per path segment) finds exactly what testing every
-    scatterer against every facet plane in 3D finds."""
-    radar = Radar(spec, IDEAL, placement_pose(spec, "entrance"))
-    P, *_ = scattering_centres(traffic(spec, seed=seed), radar.xyz)
-    s_p, _ = geometry.tunnel_to_road(spec, P[:, 0], P[:, 1])
-    fast = paths.specular_points(radar.xyz, P, radar.facets, s_p, radar.station, lobe=True)
-    ref = paths.specular_points_reference(radar.xyz, P, radar.facets, s_p, radar.station,
-                                          lobe=True)
-    assert sorted(zip(fast[0], fast[1], fast[4])) == sorted(zip(ref[0], ref[1], ref[4]))
+@pytest.mark.parametrize("placement", ["entrance", "exit"])
+def test_section_search_equals_the_plain_3d_search(spec, placement):
+    """The fast search (2D per path segment, prefiltered) finds exactly what testing
+    every scatterer against every facet plane in 3D finds."""
+    radar = Radar(spec, IDEAL, placement_pose(spec, placement))
+    for seed in range(8):
+        P, *_ = scattering_centres(traffic(spec, seed=seed), radar.xyz)
+        s_p, _ = geometry.tunnel_to_road(spec, P[:, 0], P[:, 1])
+        fast = paths.specular_points(radar.xyz, P, radar.facets, s_p, radar.station, lobe=True)
+        ref = paths.specular_points_reference(radar.xyz, P, radar.facets, s_p, radar.station,
+                                              lobe=True)
+        assert len(ref[0]) > 20
+        assert sorted(zip(fast[0], fast[1], fast[4])) == sorted(zip(ref[0], ref[1], ref[4]))
+        of, orf = np.lexsort((fast[1], fast[0])), np.lexsort((ref[1], ref[0]))
+        np.testing.assert_allclose(fast[3][of], ref[3][orf], atol=1e-9)   # same Q
 
 
 # -- known values: a car at 100 m in the right lane ------------------------------------
