@@ -1,0 +1,95 @@
+"""Point clustering with the Doppler-weighted distance of mmTunnel Eq. 18.
+
+    d(p_i, p_j) = sqrt(w1 (n_i - n_j)^2 + w2 (s_i - s_j)^2 + w3 (v_i - v_j)^2)
+
+with (n, s) the road frame (lateral, longitudinal) and v the Doppler speed;
+weights (1, 0.5, 4), d_clu = 4. Scaling the features by sqrt(w) turns Eq. 18
+into a Euclidean distance, so scikit-learn's DBSCAN on the scaled features is
+the reference. :func:`dbscan` computes the same labels with scipy (cKDTree
+pairs + connected components), without scikit-learn's fixed per-call cost.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+
+def scaled_features(n, s, v, weights) -> np.ndarray:
+    """(k, 3) features whose Euclidean distance is Eq. 18's d."""
+    w = np.sqrt(np.asarray(weights, dtype=float))
+    return np.column_stack([n * w[0], s * w[1], v * w[2]])
+
+
+def dbscan_reference(features: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
+    """scikit-learn's DBSCAN labels (-1 noise)."""
+    from sklearn.cluster import DBSCAN
+
+    if len(features) == 0:
+        return np.zeros(0, int)
+    return DBSCAN(eps=eps, min_samples=min_samples).fit(features).labels_
+
+
+def dbscan(features: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
+    """DBSCAN labels identical to scikit-learn's (-1 noise), with scipy.
+
+    Core points have >= min_samples neighbours within eps (themselves included);
+    clusters are the connected components of core points linked within eps,
+    numbered in the order of their lowest-index core point (scikit-learn expands
+    clusters from unlabelled core points in index order); a border point joins
+    the earliest such cluster among its core neighbours.
+    """
+    k = len(features)
+    if k == 0:
+        return np.zeros(0, int)
+    tree = cKDTree(features)
+    pairs = tree.query_pairs(eps, output_type="ndarray")
+    i, j = (pairs[:, 0], pairs[:, 1]) if len(pairs) else (np.zeros(0, int), np.zeros(0, int))
+    degree = np.bincount(np.concatenate([i, j]), minlength=k) + 1
+    core = degree >= min_samples
+    labels = np.full(k, -1)
+    if not core.any():
+        return labels
+    both = core[i] & core[j]
+    graph = coo_matrix((np.ones(both.sum()), (i[both], j[both])), shape=(k, k))
+    _, comp = connected_components(graph, directed=False)
+    core_idx = np.flatnonzero(core)
+    # number components by their lowest-index core point
+    first_core = np.full(k, k)
+    np.minimum.at(first_core, comp[core_idx], core_idx)
+    order = np.argsort(first_core, kind="stable")
+    rank = np.empty(k, int)
+    rank[order] = np.arange(k)
+    labels[core_idx] = rank[comp[core_idx]]
+    # border points: the earliest cluster among their core neighbours
+    border = ~core
+    if border.any() and len(i):
+        a = np.concatenate([i, j])
+        b = np.concatenate([j, i])
+        sel = border[a] & core[b]
+        if sel.any():
+            best = np.full(k, np.iinfo(np.int64).max)
+            np.minimum.at(best, a[sel], labels[b[sel]])
+            hit = border & (best != np.iinfo(np.int64).max)
+            labels[hit] = best[hit]
+    # renumber consecutively (components without core points never got a label)
+    used = np.unique(labels[labels >= 0])
+    remap = np.full(labels.max() + 1 if len(used) else 1, -1)
+    remap[used] = np.arange(len(used))
+    out = np.where(labels >= 0, remap[np.maximum(labels, 0)], -1)
+    return out
+
+
+def cluster_centres(x, y, labels):
+    """Mean position of each cluster: (C, 2) and the cluster ids (C,)."""
+    ok = labels >= 0
+    if not ok.any():
+        return np.zeros((0, 2)), np.zeros(0, int)
+    lab = labels[ok]
+    ids, inv = np.unique(lab, return_inverse=True)
+    cnt = np.bincount(inv)
+    cx = np.bincount(inv, weights=x[ok]) / cnt
+    cy = np.bincount(inv, weights=y[ok]) / cnt
+    return np.column_stack([cx, cy]), ids

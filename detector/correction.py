@@ -1,0 +1,226 @@
+"""Ghost labelling and correction (mmTunnel Sections 2.1 and 2.4).
+
+All functions are vectorized over ghosts x candidate sectors and return new
+arrays. Frames: tunnel frame (x, y) metres; section coordinates (l, z) of one
+side as in :mod:`detector.model`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .model import TunnelModel, cubic, cubic_curvature, cubic_slope
+from .params import Algorithm, DetectorRadar
+
+
+def label_ghosts(model: TunnelModel, x, y):
+    """Section 2.1: points outside the drivable-lane boundaries are ghosts.
+
+    Returns:
+        is_ghost (n,) bool; in_model (n,) bool (inside the modelled x range, i.e.
+        between the first and last dividing interface); seg, s, n as
+        :meth:`TunnelModel.locate`.
+    """
+    seg, s, n = model.locate(x, y)
+    right, left = model.tunnel.lane_edges
+    in_model = (seg >= 0) & (seg < model.n_segments)
+    return (n < right) | (n > left), in_model, seg, s, n
+
+
+def candidates(model: TunnelModel, radar: DetectorRadar, algo: Algorithm,
+               gx, gy, seg, n_g, tangent=None):
+    """True-point candidates of ghosts (Section 2.4.1, Eq. 5-13).
+
+    For each ghost, every sector of its side that the radar-to-ghost line crosses
+    in top view (its lateral band overlaps the line's lateral span) gives one
+    candidate T, kept only if T lies inside the drivable lanes (ground plane).
+
+    Args:
+        gx, gy: (G,) ghost positions, tunnel frame, m; seg (G,) their segments;
+            n_g (G,) signed distance to the segment's line (left positive), m.
+        tangent: optional (m, b, n_g) per ghost replacing the segment's line (the
+            curve model's local tangent, Appendix A); same shapes as gx.
+
+    Returns:
+        idx_ghost (K,), sector (K,) 1-based, side (K,) +1 left / -1 right,
+        tx, ty (K,) candidate positions, l_path (K,) L1 * L2 of Eq. 15 (m^2).
+    """
+    R, hc = model.tunnel.radius_m, model.tunnel.center_height_m
+    h_car = algo.h_car_m
+    theta, N = model.theta, model.n_sectors
+    half = int(math.ceil(N / 2))
+    G = len(gx)
+    if G == 0:
+        z = np.zeros(0)
+        return np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), z, z, z
+    j = np.clip(seg, 0, model.n_segments - 1)
+    if tangent is None:
+        m_line, left = model.slope[j], model.left[j]
+        n_ghost = n_g
+    else:
+        m_line, _, n_ghost = tangent
+        norm = np.sqrt(1 + m_line * m_line)
+        left = np.stack([-m_line / norm, 1 / norm], axis=1)
+    side = np.where(n_ghost >= 0, 1, -1)
+    # radar's lateral offset in the ghost's segment frame, towards the ghost's side
+    n_r = (radar.x - model.start[j, 0]) * left[:, 0] + (radar.y - model.start[j, 1]) * left[:, 1]
+    l_radar = side * n_r
+    l_ghost = np.abs(n_ghost)
+    i = np.arange(1, half + 1)                                  # sectors of this side
+    band_lo = np.minimum(model.vertex_l[i - 1], model.vertex_l[i])
+    band_hi = np.maximum(model.vertex_l[i - 1], model.vertex_l[i])
+    lo = np.maximum(np.minimum(l_radar, l_ghost), 0.0)[:, None]
+    hi = np.maximum(l_radar, l_ghost)[:, None]
+    crosses = (band_hi[None, :] >= lo) & (band_lo[None, :] <= hi)
+    ig, ii = np.nonzero(crosses)
+    sec = i[ii]
+
+    # Eq. 5: the triangle angles of sector i
+    alpha = sec * theta - math.asin(hc / R)
+    gamma = (math.pi - theta) / 2
+    beta = math.pi - alpha - gamma
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # Eq. 6: |AD| = R + (H_center - H_car) / sin(alpha)
+        ad = R + (hc - h_car) / np.sin(alpha)
+        # Eq. 7: |CD| = |AD| sin(gamma) / sin(beta)
+        cd = ad * math.sin(gamma) / np.sin(beta)
+        # Eq. 8-9: |DG| = dist_Center + (H_center - H_car) / tan(alpha)
+        dg = l_ghost[ig] + (hc - h_car) / np.tan(alpha)
+        # Eq. 10: dist_G2T = (|CD| - |DG|) (1 - cos 2 beta) / cos 2 beta
+        c2b = np.cos(2 * beta)
+        d_g2t = (cd - dg) * (1 - c2b) / c2b
+    # Eq. 11-13: move perpendicular to the centerline, towards the axis. (Eq. 11's
+    # phi = arctan(1/m) flips sign for m < 0; this is the perpendicular it means.)
+    s_ig = side[ig]
+    tx = gx[ig] - s_ig * d_g2t * left[ig, 0]
+    ty = gy[ig] - s_ig * d_g2t * left[ig, 1]
+    ok = np.isfinite(tx) & np.isfinite(ty) & np.isfinite(d_g2t) & (sec * theta > 0)
+    ig, sec, s_ig, tx, ty = ig[ok], sec[ok], s_ig[ok], tx[ok], ty[ok]
+    # ground plane: the true point must lie inside the drivable lanes
+    _, _, n_t = model.locate(tx, ty)
+    right_edge, left_edge = model.tunnel.lane_edges
+    keep = (n_t >= right_edge) & (n_t <= left_edge)
+    ig, sec, s_ig, tx, ty = ig[keep], sec[keep], s_ig[keep], tx[keep], ty[keep]
+    l_path = path_length_product(model, radar, algo, tx, ty, j[ig], sec, s_ig)
+    return ig, sec, s_ig, tx, ty, l_path
+
+
+def path_length_product(model: TunnelModel, radar: DetectorRadar, algo: Algorithm,
+                        tx, ty, seg, sector, side):
+    """L1 * L2 of Eq. 14-15 for candidates T (at height H_car) reflecting off their
+    sector: L1 = |O R|, L2 = |R T| with R the specular point where the line from the
+    radar O to T's image crosses the facet plane (2D in the section; the along-
+    segment coordinate is unchanged by the mirror). m^2."""
+    if len(tx) == 0:
+        return np.zeros(0)
+    vl, vz = model.vertex_l, model.vertex_z
+    el, ez = vl[sector] - vl[sector - 1], vz[sector] - vz[sector - 1]
+    c = np.hypot(el, ez)
+    el, ez = el / c, ez / c
+    nl, nz = -ez, el                                # chord normal; point it inwards
+    flip = nl * (0 - vl[sector - 1]) + nz * (model.tunnel.center_height_m - vz[sector - 1]) < 0
+    nl, nz = np.where(flip, -nl, nl), np.where(flip, -nz, nz)
+    d = nl * vl[sector - 1] + nz * vz[sector - 1]
+    # radar and T in the frame of the candidate's path segment (along, lateral)
+    st, al, lf = model.start[seg], model.along[seg], model.left[seg]
+    s_o = (radar.x - st[:, 0]) * al[:, 0] + (radar.y - st[:, 1]) * al[:, 1]
+    n_o = (radar.x - st[:, 0]) * lf[:, 0] + (radar.y - st[:, 1]) * lf[:, 1]
+    s_t = (tx - st[:, 0]) * al[:, 0] + (ty - st[:, 1]) * al[:, 1]
+    n_tt = (tx - st[:, 0]) * lf[:, 0] + (ty - st[:, 1]) * lf[:, 1]
+    lo, zo = side * n_o, radar.z
+    lt, zt = side * n_tt, algo.h_car_m
+    h_o = nl * lo + nz * zo - d
+    h_t = nl * lt + nz * zt - d
+    t = h_o / (h_o + h_t)
+    # image of T, then R on the line from O to it
+    il, iz = lt - 2 * h_t * nl, zt - 2 * h_t * nz
+    rl, rz = lo + t * (il - lo), zo + t * (iz - zo)
+    rs = s_o + t * (s_t - s_o)
+    l1 = np.sqrt((rs - s_o) ** 2 + (rl - lo) ** 2 + (rz - zo) ** 2)
+    l2 = np.sqrt((s_t - rs) ** 2 + (lt - rl) ** 2 + (zt - rz) ** 2)
+    return l1 * l2
+
+
+def select(idx_ghost, tx, ty, l_path, n_ghosts: int, anchors: np.ndarray, d_max: float,
+           mode: str = "fused"):
+    """Section 2.4.2: choose one candidate per ghost.
+
+    Least path loss (Eq. 15): argmin L1 L2. Least spatial distance (Eq. 16): the
+    candidate nearest to any anchor (the previous frame's detections, or the
+    tracker's predictions), if within d_max. Fused (Eq. 17): their mean, or the
+    path-loss choice alone when no anchor is within d_max.
+
+    Args:
+        mode: "fused" (mmTunnel), "path_loss" or "distance" (the baselines; a ghost
+            with no candidate within d_max of an anchor is dropped by "distance").
+
+    Returns:
+        cx, cy (n_ghosts,) corrected positions, NaN where a ghost has none.
+    """
+    cx = np.full(n_ghosts, np.nan)
+    cy = np.full(n_ghosts, np.nan)
+    if len(idx_ghost) == 0:
+        return cx, cy
+    # Eq. 15: per ghost, the candidate with the least L1 L2
+    order = np.lexsort((l_path, idx_ghost))
+    first = np.ones(len(order), bool)
+    first[1:] = idx_ghost[order][1:] != idx_ghost[order][:-1]
+    best_pl = order[first]
+    g_pl = idx_ghost[best_pl]
+    sig_x = np.full(n_ghosts, np.nan)
+    sig_y = np.full(n_ghosts, np.nan)
+    sig_x[g_pl], sig_y[g_pl] = tx[best_pl], ty[best_pl]
+    # Eq. 16: per ghost, the candidate nearest to any anchor, within d_max
+    dist_x = np.full(n_ghosts, np.nan)
+    dist_y = np.full(n_ghosts, np.nan)
+    if len(anchors):
+        dd = np.hypot(tx[:, None] - anchors[None, :, 0], ty[:, None] - anchors[None, :, 1]).min(axis=1)
+        order = np.lexsort((dd, idx_ghost))
+        first = np.ones(len(order), bool)
+        first[1:] = idx_ghost[order][1:] != idx_ghost[order][:-1]
+        best_d = order[first]
+        near = dd[best_d] < d_max
+        g_d = idx_ghost[best_d][near]
+        dist_x[g_d], dist_y[g_d] = tx[best_d][near], ty[best_d][near]
+    if mode == "path_loss":
+        return sig_x, sig_y
+    if mode == "distance":
+        return dist_x, dist_y
+    # Eq. 17: T_final = (T_signal + T_dist) / 2, or T_signal when T_dist is absent
+    has_d = np.isfinite(dist_x)
+    cx = np.where(has_d, 0.5 * (sig_x + dist_x), sig_x)
+    cy = np.where(has_d, 0.5 * (sig_y + dist_y), sig_y)
+    return cx, cy
+
+
+def curve_tangents(model: TunnelModel, radar: DetectorRadar, gx, gy, d_reflect,
+                   side, iterations: int = 12):
+    """Appendix A, Eq. 19-24: the centerline point S whose normal meets the radar-to-
+    ghost line at lateral distance d from the curved centerline, by Newton's method.
+
+    Solves g(x_s) = (y(x_s) - b1 x_s - b0) sqrt(1 + m_s^2) - side d (b1 m_s + 1) = 0
+    (Eq. 23 with its denominators multiplied out), m_s = y'(x_s).
+
+    Returns:
+        m_s, b_s (Eq. 24) per (ghost, d) pair, and converged (bool).
+    """
+    a = model.tunnel.centerline
+    dx = gx - radar.x
+    dx = np.where(np.abs(dx) < 1e-9, 1e-9, dx)
+    b1 = (gy - radar.y) / dx                                     # Eq. 19
+    b0 = (radar.y * gx - gy * radar.x) / dx
+    xs = 0.5 * (gx + radar.x)
+    for _ in range(iterations):
+        y, m, k = cubic(a, xs), cubic_slope(a, xs), cubic_curvature(a, xs)
+        root = np.sqrt(1 + m * m)
+        g = (y - b1 * xs - b0) * root - side * d_reflect * (b1 * m + 1)
+        dg = (m - b1) * root + (y - b1 * xs - b0) * m * k / root - side * d_reflect * b1 * k
+        step = g / np.where(np.abs(dg) < 1e-12, 1e-12, dg)
+        xs = xs - step
+        if np.all(np.abs(step) < 1e-9):
+            break
+    m_s = cubic_slope(a, xs)
+    b_s = cubic(a, xs) - m_s * xs                                # Eq. 24
+    return m_s, b_s, np.abs(step) < 1e-6
