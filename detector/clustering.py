@@ -12,7 +12,7 @@ pairs + connected components), without scikit-learn's fixed per-call cost.
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
@@ -53,8 +53,14 @@ def dbscan(features: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
     if not core.any():
         return labels
     both = core[i] & core[j]
-    graph = coo_matrix((np.ones(both.sum()), (i[both], j[both])), shape=(k, k))
+    ib, jb = i[both], j[both]
+    order = np.argsort(ib, kind="stable")
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(ib, minlength=k))])
+    graph = csr_matrix((np.ones(len(ib)), jb[order], indptr), shape=(k, k))
     _, comp = connected_components(graph, directed=False)
+    if core.all():
+        # scipy labels components in the order of their lowest node: sklearn's order
+        return comp.astype(int)
     core_idx = np.flatnonzero(core)
     # number components by their lowest-index core point
     first_core = np.full(k, k)

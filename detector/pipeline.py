@@ -104,7 +104,11 @@ class Detector:
         corrected[idx[use]] = use_xy[use]
         k = np.flatnonzero(use)
         if len(k):
-            _, s_k, n_k = self.model.locate(use_xy[k, 0], use_xy[k, 1])
+            s_k, n_k = s[k].copy(), lat[k].copy()
+            moved = ghost[k]                 # corrected ghosts: road frame of the new place
+            if moved.any():
+                _, s_k[moved], n_k[moved] = self.model.locate(use_xy[k[moved], 0],
+                                                              use_xy[k[moved], 1])
             labels = dbscan(scaled_features(n_k, s_k, v[k], a.weights), a.d_clu, a.min_samples)
             centres, _ = cluster_centres(use_xy[k, 0], use_xy[k, 1], labels)
         else:

@@ -19,6 +19,8 @@ tracks matched in this frame).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from scipy.optimize import linear_sum_assignment
@@ -31,13 +33,21 @@ _LARGE = 1e6  # cost of a gated pair: finite, so scipy still finds a full assign
 
 
 def cv_matrices(dt: float, accel_noise: float):
-    """F and Q of the constant-velocity model for step dt (s), filterpy's Q."""
+    """F and Q of the constant-velocity model for step dt (s), filterpy's Q (cached:
+    radar frames come at a fixed rate). Read-only arrays."""
+    return _cv_matrices(round(float(dt), 12), float(accel_noise))
+
+
+@lru_cache(maxsize=32)
+def _cv_matrices(dt: float, accel_noise: float):
     F = np.eye(4)
     F[0, 2] = F[1, 3] = dt
     q = Q_discrete_white_noise(dim=2, dt=dt, var=accel_noise**2)
     Q = np.zeros((4, 4))
     Q[np.ix_([0, 2], [0, 2])] = q
     Q[np.ix_([1, 3], [1, 3])] = q
+    F.setflags(write=False)
+    Q.setflags(write=False)
     return F, Q
 
 

@@ -1,10 +1,11 @@
 """The ``tunnel-twin`` command line.
 
 Subcommands so far: ``presets`` (the tunnel presets as TOML), ``network`` (build a
-preset's or a TOML file's SUMO network and print its path) and ``demo`` (build the
-three presets and run 60 s of traffic in each, printing a summary). The twin
-issue adds ``run``, ``compare``, ``suite``, ``plot``; the detector issue ``model``
-and ``detect``.
+preset's or a TOML file's SUMO network and print its path), ``demo`` (build the
+three presets and run 60 s of traffic in each, printing a summary), ``model``
+(the detector's segmented tunnel model as JSON) and ``detect`` (run a detector
+method on a recorded points table). The twin issue adds ``run``, ``compare``,
+``suite``, ``plot``.
 """
 
 from __future__ import annotations
@@ -110,6 +111,60 @@ def cmd_network(args: argparse.Namespace) -> int:
     return 0
 
 
+def load_detector_tunnel(arg: str):
+    """A preset name, a TOML TunnelSpec (has length_m) or a TOML DetectorTunnel table
+    (optionally under [tunnel]) -> DetectorTunnel."""
+    import tomllib
+
+    from detector import DetectorTunnel
+    from twin.bridge import detector_tunnel
+
+    path = Path(arg)
+    if not path.exists() and path.suffix != ".toml":
+        return detector_tunnel(load_tunnel(arg))
+    if not path.exists():
+        raise SystemExit(f"tunnel file not found: {path}")
+    try:
+        data = tomllib.loads(path.read_text())
+        if set(data) == {"tunnel"}:
+            data = data["tunnel"]
+        if "length_m" in data:
+            return detector_tunnel(TunnelSpec.from_dict(data))
+        return DetectorTunnel.from_dict(data)
+    except (ValueError, tomllib.TOMLDecodeError) as exc:
+        raise SystemExit(f"{path}: {exc}") from None
+
+
+def cmd_model(args: argparse.Namespace) -> int:
+    from detector import Algorithm, build_model
+
+    tunnel = load_detector_tunnel(args.tunnel)
+    algo = Algorithm(range_res_m=args.range_res, l_max_m=args.l_max)
+    print(json.dumps(build_model(tunnel, algo).to_json(), indent=2))
+    return 0
+
+
+def cmd_detect(args: argparse.Namespace) -> int:
+    import tomllib
+
+    from detector import Algorithm, DetectorParams, DetectorRadar
+    from twin.detect import detect_log
+
+    tunnel = load_detector_tunnel(args.tunnel)
+    try:
+        radar_tbl = tomllib.loads(Path(args.radar).read_text())
+        radar = DetectorRadar.from_dict(radar_tbl.get("radar", radar_tbl))
+        algo = Algorithm.from_dict(tomllib.loads(Path(args.params).read_text()).get(
+            "algorithm", {})) if args.params else Algorithm()
+        params = DetectorParams(tunnel, radar, algo)
+        summary = detect_log(args.points, params, args.method, args.out)
+    except (ValueError, OSError, tomllib.TOMLDecodeError) as exc:
+        raise SystemExit(f"tunnel-twin detect: {exc}") from None
+    if not args.quiet:
+        print(json.dumps(summary, indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tunnel-twin", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -123,11 +178,28 @@ def build_parser() -> argparse.ArgumentParser:
     n = sub.add_parser("network", help="build (or reuse) a SUMO network, print its path")
     n.add_argument("tunnel", help="a preset name or a TOML file with a TunnelSpec table")
     n.set_defaults(func=cmd_network)
+    m = sub.add_parser("model", help="print the detector's segmented tunnel model as JSON")
+    m.add_argument("tunnel", help="a preset name or a TOML file (TunnelSpec or detector tunnel)")
+    m.add_argument("--range-res", type=float, default=2.0, help="error budget, m (2)")
+    m.add_argument("--l-max", type=float, default=100.0, help="L_max, m (100)")
+    m.set_defaults(func=cmd_model)
+    dt = sub.add_parser("detect", help="run a detector on a recorded points table")
+    dt.add_argument("points", help="points table (.parquet or .csv): frame and/or t, x, y, v_d")
+    dt.add_argument("--tunnel", required=True, help="preset name or TOML tunnel file")
+    dt.add_argument("--radar", required=True, help="TOML with the radar pose: x, y, z, yaw")
+    dt.add_argument("--params", help="TOML with an [algorithm] table of overrides")
+    dt.add_argument("--method", action="append", default=None,
+                    help="method (repeatable; default mmtunnel)")
+    dt.add_argument("--out", required=True, help="output folder")
+    dt.add_argument("--quiet", action="store_true")
+    dt.set_defaults(func=cmd_detect)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "command", None) == "detect" and not args.method:
+        args.method = ["mmtunnel"]
     if getattr(args, "duration", 1.0) <= 0:
         raise SystemExit(f"--duration must be > 0, got {args.duration}")
     return args.func(args)

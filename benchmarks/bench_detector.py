@@ -1,0 +1,72 @@
+"""Detector speed per method on realistic frames: 12 vehicles (cars and trucks) moving
+through the straight tunnel, seen by the radar model (about 150 points a frame, a
+third of them ghosts). One JSON object per method, then the mmtunnel / curve_model
+speed ratio. Single process, one core."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_radar import traffic  # noqa: E402
+
+import detector  # noqa: E402
+from radar_model import Radar, RadarSpec, placement_pose  # noqa: E402
+from sumo_networks import preset  # noqa: E402
+from twin.bridge import detector_params  # noqa: E402
+
+FRAMES = 100
+
+
+def frames(name: str = "straight"):
+    spec = preset(name)
+    pose = placement_pose(spec, "entrance")
+    # resolution cells small enough that most scattering centres stay separate points,
+    # as a high-resolution imaging radar reports them: ~150 points per frame
+    radar = Radar(spec, RadarSpec(range_res_m=0.35, azimuth_res_rad=0.0035), pose, seed=1)
+    v = traffic(spec, n=12, seed=0)
+    out = []
+    for k in range(FRAMES):
+        step = v.copy()
+        # 15 m/s; a vehicle leaving the 60-340 m stretch comes back at its start
+        step["x"] = 60.0 + np.mod(step["x"] - 60.0 + 1.5 * k, 280.0)
+        step["s"] = step["x"]
+        p = radar.frame(step, 0.1 * k).points
+        out.append(np.column_stack([p["x"], p["y"], p["v_d"]]))
+    return spec, pose, out
+
+
+def bench(method: str, params, seq, repeats: int = 5) -> dict:
+    best = np.inf
+    ghosts = points = 0
+    for _ in range(repeats):
+        det = detector.make(method, params)
+        t0 = time.perf_counter()
+        for k, pts in enumerate(seq):
+            res = det.process(pts, 0.1 * k)
+        best = min(best, time.perf_counter() - t0)
+        ghosts = int(res.is_ghost.sum())
+        points = len(res.is_ghost)
+    return {"benchmark": "detector", "method": method, "frames": len(seq),
+            "frames_per_s": round(len(seq) / best, 1), "ms_per_frame": round(1e3 * best / len(seq), 3),
+            "points_last_frame": points, "ghosts_last_frame": ghosts}
+
+
+if __name__ == "__main__":
+    spec, pose, seq = frames()
+    params = detector_params(spec, pose)
+    n_pts = np.mean([len(p) for p in seq])
+    results = {}
+    for m in detector.METHODS:
+        r = bench(m, params, seq)
+        r["mean_points_per_frame"] = round(float(n_pts), 1)
+        results[m] = r
+        print(json.dumps(r), flush=True)
+    print(json.dumps({"benchmark": "detector_ratio",
+                      "mmtunnel_over_curve_model": round(results["mmtunnel"]["frames_per_s"]
+                                                         / results["curve_model"]["frames_per_s"], 2)}))

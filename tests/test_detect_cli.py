@@ -1,0 +1,110 @@
+"""The real-log entry point (tunnel-twin detect) and tunnel-twin model."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from radar_model import Radar, RadarSpec, placement_pose
+from sumo_networks import preset
+from twin import cli
+from twin.detect import read_points
+
+from test_radar import states, vehicle
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    """A recorded log: 40 frames of the radar model watching two cars drive away."""
+    spec = preset("straight")
+    radar = Radar(spec, RadarSpec(), placement_pose(spec, "entrance"), seed=2)
+    rows = []
+    for k in range(40):
+        v = states(vehicle("a", "car", spec, 80.0 + 1.5 * k, -2.0),
+                   vehicle("b", "box_truck", spec, 120.0 + 1.5 * k, 2.0))
+        p = radar.frame(v, 0.1 * k).points
+        rows.append(pd.DataFrame({"frame": k, "t": 0.1 * k, "x": p["x"], "y": p["y"],
+                                  "v_d": p["v_d"]}))
+    d = tmp_path_factory.mktemp("log")
+    df = pd.concat(rows, ignore_index=True)
+    df.to_parquet(d / "points.parquet")
+    df.drop(columns=["t"]).to_csv(d / "points.csv", index=False)
+    (d / "radar.toml").write_text("x = 0.0\ny = 0.0\nz = 5.1\nyaw = 0.0\n")
+    return d, df
+
+
+def test_model_command_prints_the_paper_numbers(capsys):
+    assert cli.main(["model", "straight"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_sectors"] == 12
+    assert out["sector_angle_limit_deg"] == pytest.approx(18.08, abs=0.005)
+    assert out["path_angle_limit_deg"] == pytest.approx(1.15, abs=0.005)
+    assert out["n_segments"] == len(out["segments"]) == 5
+    assert all(s["length_m"] <= 100.0 + 1e-9 for s in out["segments"])
+
+
+@pytest.mark.parametrize("name", ["points.parquet", "points.csv"])
+def test_detect_writes_the_design_schema(log, tmp_path, name, capsys):
+    d, df = log
+    out = tmp_path / "out"
+    assert cli.main(["detect", str(d / name), "--tunnel", "straight", "--radar",
+                     str(d / "radar.toml"), "--method", "mmtunnel", "--method", "raw",
+                     "--out", str(out)]) == 0
+    corr = pd.read_parquet(out / "corrections.parquet")
+    dets = pd.read_parquet(out / "detections.parquet")
+    assert list(corr.columns) == ["method", "frame", "point", "is_ghost", "cx", "cy"]
+    assert list(dets.columns) == ["method", "frame", "t", "track_id", "x", "y", "vx", "vy",
+                                  "s", "in_region"]
+    assert len(corr) == 2 * len(df)
+    assert set(corr["method"]) == {"mmtunnel", "raw"}
+    mm = dets[dets["method"] == "mmtunnel"]
+    last = mm[mm["frame"] == 39]
+    # both vehicles tracked near where they are, moving away at ~15 m/s
+    assert len(last) >= 2
+    assert (last["vx"] > 10).all() and last["in_region"].all()
+    assert math.isclose(last["s"].min(), last["x"].min(), abs_tol=1e-6)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 40 and summary["methods"]["mmtunnel"]["dropped_non_finite"] == 0
+
+
+def test_detect_bad_input_is_named(log, tmp_path):
+    d, df = log
+    bad = df.drop(columns=["v_d"])
+    bad.to_csv(tmp_path / "no_vd.csv", index=False)
+    with pytest.raises(ValueError, match=r"missing column\(s\) \['v_d'\]"):
+        read_points(tmp_path / "no_vd.csv")
+    back = df.copy()
+    back.loc[10, "t"] = -1.0
+    back.to_parquet(tmp_path / "back.parquet")
+    with pytest.raises(ValueError, match=r"time goes backwards at row 10"):
+        read_points(tmp_path / "back.parquet")
+    (tmp_path / "junk.parquet").write_text("not parquet")
+    with pytest.raises(ValueError, match=r"could not parse"):
+        read_points(tmp_path / "junk.parquet")
+    txt = df.astype({"x": str})
+    txt.loc[3, "x"] = "abc"
+    txt.to_csv(tmp_path / "text.csv", index=False)
+    with pytest.raises(ValueError, match=r"column 'x' must be numeric \(row 3: 'abc'\)"):
+        read_points(tmp_path / "text.csv")
+    with pytest.raises(SystemExit, match=r"unknown detector method 'mmtunel'"):
+        cli.main(["detect", str(d / "points.csv"), "--tunnel", "straight", "--radar",
+                  str(d / "radar.toml"), "--method", "mmtunel", "--out", str(tmp_path / "o")])
+    assert not (tmp_path / "o" / "corrections.parquet").exists()
+
+
+def test_detect_drops_and_counts_nan_rows(log, tmp_path):
+    d, df = log
+    nan = df.copy()
+    nan.loc[[5, 50], "x"] = np.nan
+    nan.to_parquet(tmp_path / "nan.parquet")
+    out = tmp_path / "out"
+    cli.main(["detect", str(tmp_path / "nan.parquet"), "--tunnel", "straight", "--radar",
+              str(d / "radar.toml"), "--out", str(out), "--quiet"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["methods"]["mmtunnel"]["dropped_non_finite"] == 2
+    corr = pd.read_parquet(out / "corrections.parquet")
+    assert corr.loc[corr["point"].isin([5, 50]), "cx"].isna().all()
