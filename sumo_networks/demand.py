@@ -61,6 +61,8 @@ class ScriptedVehicle:
         gap_m: bumper-to-bumper gap to the leader at insertion, m (needs leader).
         depart_pos_m: front-bumper position on the approach road at insertion, m;
             None puts a chain's head 10 m before the entrance portal.
+        depart_station_m: instead, the front bumper's station at insertion, m
+            (negative: on the approach road; positive: already inside the tunnel).
     """
 
     vclass: str
@@ -70,6 +72,7 @@ class ScriptedVehicle:
     leader: int | None = None
     gap_m: float | None = None
     depart_pos_m: float | None = None
+    depart_station_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -173,9 +176,17 @@ class Demand:
                        f"leader must index an earlier vehicle (0..{i - 1}), got {v.leader!r}")
                 _check(v.gap_m is not None and v.gap_m > 0, w,
                        f"gap_m must be > 0 when a leader is given, got {v.gap_m!r}")
-                _check(v.depart_pos_m is None, w, "depart_pos_m is set by the leader and gap_m")
+                _check(v.depart_pos_m is None and v.depart_station_m is None, w,
+                       "depart_pos_m / depart_station_m are set by the leader and gap_m")
             else:
                 _check(v.gap_m is None, w, "gap_m needs a leader")
+                _check(v.depart_pos_m is None or v.depart_station_m is None, w,
+                       "give depart_pos_m or depart_station_m, not both")
+                if v.depart_pos_m is not None:
+                    _check(0 < v.depart_pos_m <= spec.approach_m, w,
+                           f"depart_pos_m is a position on the approach road, allowed: (0, "
+                           f"{spec.approach_m}], got {v.depart_pos_m!r} (use depart_station_m "
+                           f"to start inside the tunnel)")
         for i, f in enumerate(self.flows):
             w = f"traffic.flow[{i}]"
             _check(f.vclass in VEHICLE_CLASSES, w, _class_msg(f.vclass))
@@ -214,13 +225,16 @@ class Demand:
                 _check(0 < e.duty < 1, w, f"duty must be in (0, 1), got {e.duty!r}")
             else:
                 raise ValueError(f"{w}: unknown event type")
-        # scripted chains must fit on the approach road
-        for i, pos in enumerate(scripted_depart_positions(self.vehicles, spec)):
+        # scripted chains must fit on the road
+        for i, st in enumerate(scripted_depart_stations(self.vehicles, spec)):
             length = vehicle_class(self.vehicles[i].vclass).length_m
-            _check(length <= pos <= spec.approach_m, f"traffic.vehicle[{i}]",
-                   f"its front would start at {pos:.1f} m on the {spec.approach_m} m approach "
-                   f"road; allowed: [{length}, {spec.approach_m}] (shorten the chain or "
-                   f"lengthen approach_m)")
+            lo, hi = -spec.approach_m + length, spec.length_m - 1.0
+            ok = (lo <= st < 0) or (length <= st <= hi)   # whole vehicle on one edge
+            _check(ok, f"traffic.vehicle[{i}]",
+                   f"its front would start at station {st:.1f} m (approach position "
+                   f"{st + spec.approach_m:.1f} m); allowed: stations [{lo:.1f}, 0) on the "
+                   f"approach road or [{length}, {hi:.1f}] in the tunnel (shorten the chain "
+                   f"or lengthen approach_m)")
 
     # -- route file ------------------------------------------------------------------
 
@@ -243,7 +257,7 @@ class Demand:
         for c in VEHICLE_CLASSES.values():
             lines.append(_vtype_line(vtype_attributes(c)))
         # scripted vehicles: one vType each, a test driver holding the asked speed
-        positions = scripted_depart_positions(self.vehicles, spec)
+        stations = scripted_depart_stations(self.vehicles, spec)
         rows: list[tuple[float, int, str]] = []
         for i, v in enumerate(self.vehicles):
             c = vehicle_class(v.vclass)
@@ -258,9 +272,11 @@ class Demand:
                 minGap=float(min_gap), tau=float(max(tau, 0.05)))
             lines.append(_vtype_line(attrs))
             depart = self._chain_depart(i)
+            st = stations[i]
+            route, pos = (ROUTE_ID, st + spec.approach_m) if st < 0 else ("tunnel_on", st)
             rows.append((depart, 0, f'    <vehicle id="script{i}" type="script{i}" '
-                         f'route="{ROUTE_ID}" depart="{depart!r}" departLane="{v.lane}" '
-                         f'departPos="{positions[i]!r}" departSpeed="{float(v.speed_mps)!r}"/>'))
+                         f'route="{route}" depart="{depart!r}" departLane="{v.lane}" '
+                         f'departPos="{pos!r}" departSpeed="{float(v.speed_mps)!r}"/>'))
         lines.append(f'    <route id="{ROUTE_ID}" edges="{" ".join(EDGES)}"/>')
         lines.append('    <route id="tunnel_on" edges="tunnel departure"/>')
         for t, vid, vclass in self.insertions(duration_s, seed):
@@ -322,18 +338,24 @@ def _poisson_times(rng: np.random.Generator, f: Flow, end_s: float) -> np.ndarra
     return np.round(t[keep], 1)
 
 
-def scripted_depart_positions(vehicles: Iterable[ScriptedVehicle], spec: TunnelSpec) -> list[float]:
-    """Front-bumper position on the approach road of each scripted vehicle, m."""
+def scripted_depart_stations(vehicles: Iterable[ScriptedVehicle], spec: TunnelSpec) -> list[float]:
+    """Station of each scripted vehicle's front bumper at insertion, m (negative on
+    the approach road). A chain's head defaults to 10 m before the entrance portal;
+    a follower starts its gap behind its leader's rear bumper."""
     vehicles = list(vehicles)
-    pos: list[float] = []
+    st: list[float] = []
     for v in vehicles:
-        if v.leader is None or not (0 <= v.leader < len(pos)):
-            pos.append(float(v.depart_pos_m) if v.depart_pos_m is not None
-                       else spec.approach_m - 10.0)
+        if v.leader is None or not (0 <= v.leader < len(st)):
+            if v.depart_station_m is not None:
+                st.append(float(v.depart_station_m))
+            elif v.depart_pos_m is not None:
+                st.append(float(v.depart_pos_m) - spec.approach_m)
+            else:
+                st.append(-10.0)
         else:
             lead = vehicles[v.leader]
-            pos.append(pos[v.leader] - vehicle_class(lead.vclass).length_m - float(v.gap_m or 0))
-    return pos
+            st.append(st[v.leader] - vehicle_class(lead.vclass).length_m - float(v.gap_m or 0))
+    return st
 
 
 # -- the paper's controlled scenarios (mmTunnel Section 3.1) -------------------------

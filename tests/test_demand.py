@@ -10,7 +10,7 @@ import pytest
 
 from sumo_networks import (Demand, Flow, Incident, LaneClosure, ScriptedVehicle, SpeedLimit,
                            StopAndGo, congestion, occlusion, preset, public_flows)
-from sumo_networks.demand import PUBLIC_MIX_PER_HOUR, scripted_depart_positions
+from sumo_networks.demand import PUBLIC_MIX_PER_HOUR, scripted_depart_stations
 
 
 def _departs(xml: str) -> list[float]:
@@ -46,8 +46,11 @@ def test_time_varying_profile_switches_a_flow_off():
 def test_follower_starts_gap_behind_its_leader():
     spec = preset("straight")
     v = congestion(gap_m=1.5)
-    pos = scripted_depart_positions(v, spec)
+    pos = scripted_depart_stations(v, spec)
+    assert pos[0] == -10.0
     assert pos[0] - 4.5 - 1.5 == pytest.approx(pos[1])
+    inside = scripted_depart_stations((ScriptedVehicle("car", depart_station_m=150.0),), spec)
+    assert inside == [150.0]
 
 
 @pytest.mark.parametrize("demand, match", [
@@ -57,7 +60,8 @@ def test_follower_starts_gap_behind_its_leader():
     (Demand(vehicles=(ScriptedVehicle("car", gap_m=2.0),)), r"gap_m needs a leader"),
     (Demand(vehicles=(ScriptedVehicle("car", speed_mps=-1.0),)), r"speed_mps must be in"),
     (Demand(vehicles=(ScriptedVehicle("car", depart_s=-1.0),)), r"depart_s must be"),
-    (Demand(vehicles=(ScriptedVehicle("car", depart_pos_m=500.0),)), r"front would start at 500\.0 m"),
+    (Demand(vehicles=(ScriptedVehicle("car", depart_pos_m=500.0),)), r"depart_pos_m is a position on the approach road"),
+    (Demand(vehicles=(ScriptedVehicle("car", depart_station_m=2.0),)), r"allowed: stations"),
     (Demand(flows=(Flow("car", -5.0),)), r"traffic\.flow\[0\].*per_hour must be in"),
     (Demand(events=(SpeedLimit("exit_road", 5.0),)), r"edge must be one of.*'exit_road'"),
     (Demand(events=(LaneClosure("departure", 3),)), r"lane must be an integer in \[0, 1\]"),

@@ -1,0 +1,314 @@
+"""The closed loop: libsumo step -> vehicle states -> one radar frame -> every method
+processes the same frame -> tables -> scoring -> the run directory.
+
+Run directory (DESIGN.md): summary.json, truth.parquet, points.parquet,
+corrections.parquet, detections.parquet, written into a temporary folder and
+renamed into place file by file, summary.json last, so a folder with a
+summary.json is complete.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import detector
+from radar_model import Radar
+from sumo_networks import build_network, geometry
+from sumo_networks.simulation import Simulation
+
+from .bridge import detector_params
+from .scenario import Scenario, load_plugin, plugin_name
+from .scoring import score_method
+
+RUN_FORMAT_VERSION = 1
+
+
+class Progress:
+    """A one-line progress bar on stderr for anything longer than a few seconds."""
+
+    def __init__(self, total: int, label: str, quiet: bool = False):
+        self.total, self.label, self.quiet = total, label, quiet
+        self.t0 = time.perf_counter()
+        self.last = 0.0
+
+    def update(self, k: int) -> None:
+        now = time.perf_counter()
+        if self.quiet or now - self.last < 0.5 or now - self.t0 < 2.0:
+            return
+        self.last = now
+        frac = k / max(self.total, 1)
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {k}/{self.total} frames "
+                         f"{k / (now - self.t0):.0f} fps")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if not self.quiet and time.perf_counter() - self.t0 >= 2.0:
+            sys.stderr.write("\n")
+
+
+class PluginAdapter:
+    """A user's detector (``module:Class``) behind the pipeline's interface.
+
+    The class is constructed with the DetectorParams if its constructor takes an
+    argument, else with none. ``process(points, t)`` gets (n, 3) x, y, v_d and may
+    return a FrameResult-like object (``tracks`` with x, y, track_id; optional
+    ``is_ghost`` and ``corrected``) or the tracks array itself.
+    """
+
+    def __init__(self, spec: str, params):
+        cls = load_plugin(spec)
+        try:
+            takes = len(inspect.signature(cls).parameters) > 0
+        except (TypeError, ValueError):
+            takes = False
+        self.obj = cls(params) if takes else cls()
+        self.name = plugin_name(spec)
+
+    def process(self, points: np.ndarray, t: float):
+        res = self.obj.process(points, t)
+        tracks = getattr(res, "tracks", res)
+        n = len(points)
+        tr = np.zeros(len(tracks), detector.TRACK_DTYPE)
+        names = getattr(getattr(tracks, "dtype", None), "names", None) or ()
+        for f in ("track_id", "x", "y", "vx", "vy"):
+            if f in names:
+                tr[f] = np.asarray(tracks[f])
+            elif f not in ("vx", "vy"):
+                raise ValueError(f"plugin {self.name}: tracks have no field {f!r} "
+                                 f"(need track_id, x, y; optional vx, vy)")
+        is_ghost = np.asarray(getattr(res, "is_ghost", np.zeros(n, bool)), bool)
+        corrected = np.asarray(getattr(res, "corrected", np.full((n, 2), np.nan)), float)
+        return detector.FrameResult(is_ghost, corrected, tr)
+
+
+def radar_road(scn: Scenario):
+    """Station of the radar and the direction it looks along the road (+1 / -1)."""
+    pose = scn.radar_pose
+    s, _ = geometry.tunnel_to_road(scn.tunnel, pose.x, pose.y)
+    _, _, h = geometry.centerline_at_s(scn.tunnel, float(s))
+    return float(s), (1.0 if math.cos(pose.yaw - float(h)) >= 0 else -1.0)
+
+
+def region(scn: Scenario, s: np.ndarray, s_radar: float, direction: float):
+    """Distance from the radar along the road in its look direction, and whether that
+    is inside the sensing region (and the station inside the tunnel)."""
+    ds = (np.asarray(s) - s_radar) * direction
+    lo, hi = scn.algorithm.sensing_m
+    return ds, (ds >= lo) & (ds <= hi) & (np.asarray(s) >= 0) & (np.asarray(s) <= scn.tunnel.length_m)
+
+
+def simulate(scn: Scenario, quiet: bool = True):
+    """Run the loop; returns the four tables (truth, points, corrections, detections),
+    per-method processing seconds, stage seconds and SUMO's statistics."""
+    net = build_network(scn.tunnel)
+    radar = Radar(scn.tunnel, scn.radar_spec, scn.radar_pose, seed=scn.radar_seed)
+    params = detector_params(scn.tunnel, scn.radar_pose, scn.algorithm, scn.calibration)
+    methods = {m: detector.make(m, params) for m in scn.methods}
+    for p in scn.plugins:
+        methods[plugin_name(p)] = PluginAdapter(p, params)
+    s_radar, direction = radar_road(scn)
+    truth_rows, point_rows, corr_rows, det_rows = [], [], {m: [] for m in methods}, {m: [] for m in methods}
+    busy = {m: 0.0 for m in methods}
+    stage = {"sumo": 0.0, "radar": 0.0, "detectors": 0.0}
+    n_points = 0
+    bar = Progress(scn.frames, scn.name, quiet)
+    with Simulation(net, scn.demand, seed=scn.seed, duration_s=scn.duration_s) as sim:
+        for k in range(scn.frames):
+            t0 = time.perf_counter()
+            st = sim.step()
+            t = sim.time
+            t1 = time.perf_counter()
+            fr = radar.frame(st, t)
+            t2 = time.perf_counter()
+            p = fr.points
+            ghost_ids, ghost_n = np.unique(p["vehicle_id"][p["order"] >= 2], return_counts=True)
+            pos = np.searchsorted(ghost_ids, st["id"])
+            pos = np.clip(pos, 0, max(len(ghost_ids) - 1, 0))
+            ghost_pts = np.where((len(ghost_ids) > 0) & (ghost_ids[pos] == st["id"])
+                                 if len(ghost_ids) else np.zeros(len(st), bool),
+                                 ghost_n[pos] if len(ghost_ids) else 0, 0)
+            truth_rows.append(_truth_frame(scn, k, t, st, fr, ghost_pts))
+            point_rows.append((k, t, p))
+            pts = np.column_stack([p["x"], p["y"], p["v_d"]])
+            for m, det in methods.items():
+                a = time.perf_counter()
+                res = det.process(pts, t)
+                busy[m] += time.perf_counter() - a
+                corr_rows[m].append((k, n_points, res.is_ghost, res.corrected))
+                if len(res.tracks):
+                    det_rows[m].append((k, t, res.tracks))
+            n_points += len(p)
+            stage["sumo"] += t1 - t0
+            stage["radar"] += t2 - t1
+            stage["detectors"] += time.perf_counter() - t2
+            bar.update(k + 1)
+        sumo_stats = sim.stats()
+    bar.close()
+    truth = pd.DataFrame({c: np.concatenate([r[c] for r in truth_rows]) for c in truth_rows[0]}) \
+        if truth_rows else pd.DataFrame()
+    points = _points_table(point_rows)
+    corrections = pd.concat([_corr_table(m, rows) for m, rows in corr_rows.items()],
+                            ignore_index=True)
+    detections = pd.concat([_det_table(scn, m, rows, s_radar, direction)
+                            for m, rows in det_rows.items()], ignore_index=True)
+    return truth, points, corrections, detections, busy, stage, sumo_stats
+
+
+def _truth_frame(scn, k, t, st, fr, ghost_pts) -> dict:
+    s_radar, direction = radar_road(scn)
+    ds, inr = region(scn, st["s"], s_radar, direction)
+    _, _, rh = geometry.centerline_at_s(scn.tunnel, st["s"])
+    n = len(st)
+    return {"frame": np.full(n, k), "t": np.full(n, t), "vehicle_id": st["id"].astype(str),
+            "vclass": st["vclass"].astype(str), "x": st["x"], "y": st["y"],
+            "heading": st["heading"], "road_heading": np.asarray(rh, float).reshape(n),
+            "s": st["s"], "n": st["n"], "ds": ds, "length": st["length"], "width": st["width"],
+            "height": st["height"], "speed": st["speed"],
+            "visible_fraction": fr.visible_fraction, "occluded": fr.occluded,
+            "in_region": inr, "ghost_points": ghost_pts}
+
+
+def _points_table(rows) -> pd.DataFrame:
+    cols = ["x", "y", "v_d", "snr_db", "range", "azimuth", "vehicle_id", "order", "type",
+            "facet", "sx", "sy", "sz", "qx", "qy", "qz"]
+    if not rows:
+        return pd.DataFrame(columns=["frame", "t", *cols])
+    allp = np.concatenate([r[2] for r in rows])
+    frame = np.concatenate([np.full(len(r[2]), r[0]) for r in rows])
+    t = np.concatenate([np.full(len(r[2]), r[1]) for r in rows])
+    df = pd.DataFrame({"frame": frame, "t": t, **{c: allp[c] for c in cols}})
+    df["vehicle_id"] = df["vehicle_id"].astype(str)
+    return df
+
+
+def _corr_table(method, rows) -> pd.DataFrame:
+    n = sum(len(r[2]) for r in rows)
+    if n == 0:
+        return pd.DataFrame({"method": pd.Series(dtype=str), "frame": pd.Series(dtype="int64"),
+                             "point": pd.Series(dtype="int64"), "is_ghost": pd.Series(dtype=bool),
+                             "cx": pd.Series(dtype=float), "cy": pd.Series(dtype=float)})
+    frame = np.concatenate([np.full(len(r[2]), r[0]) for r in rows])
+    point = np.concatenate([r[1] + np.arange(len(r[2])) for r in rows])
+    ghost = np.concatenate([r[2] for r in rows])
+    corr = np.concatenate([r[3] for r in rows])
+    return pd.DataFrame({"method": method, "frame": frame, "point": point, "is_ghost": ghost,
+                         "cx": corr[:, 0], "cy": corr[:, 1]})
+
+
+def _det_table(scn, method, rows, s_radar, direction) -> pd.DataFrame:
+    cols = ("track_id", "x", "y", "vx", "vy")
+    if not rows:
+        return pd.DataFrame({"method": pd.Series(dtype=str), "frame": pd.Series(dtype="int64"),
+                             "t": pd.Series(dtype=float),
+                             **{c: pd.Series(dtype="int64" if c == "track_id" else float)
+                                for c in cols},
+                             "s": pd.Series(dtype=float), "ds": pd.Series(dtype=float),
+                             "in_region": pd.Series(dtype=bool)})
+    tr = np.concatenate([r[2] for r in rows])
+    frame = np.concatenate([np.full(len(r[2]), r[0]) for r in rows])
+    t = np.concatenate([np.full(len(r[2]), r[1]) for r in rows])
+    s, _ = geometry.tunnel_to_road(scn.tunnel, tr["x"], tr["y"])
+    ds, inr = region(scn, s, s_radar, direction)
+    return pd.DataFrame({"method": method, "frame": frame, "t": t,
+                         **{c: tr[c] for c in cols}, "s": s, "ds": ds, "in_region": inr})
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def summarize(scn: Scenario, truth, points, corrections, detections, busy=None,
+              sumo_stats=None, stage=None) -> dict:
+    """summary.json's content from the four tables (and timings, if measured)."""
+    frames = int(truth["frame"].max()) + 1 if len(truth) else scn.frames
+    methods = {}
+    for m in detections["method"].unique().tolist() + [
+            m for m in corrections["method"].unique() if m not in set(detections["method"])]:
+        sc = score_method(truth, detections[detections["method"] == m], points,
+                          corrections[corrections["method"] == m])
+        if busy is not None and m in busy:
+            sc["frames_per_s"] = frames / busy[m] if busy[m] > 0 else math.nan
+        methods[m] = sc
+    pose = scn.radar_pose
+    summary = {
+        "format_version": RUN_FORMAT_VERSION,
+        "scenario": scn.name, "source": scn.source, "seed": scn.seed, "frames": frames,
+        "duration_s": scn.duration_s, "placement": scn.placement,
+        "tunnel": scn.tunnel.to_dict() | {"x_end": scn.tunnel.x_end},
+        "radar_pose": {"x": pose.x, "y": pose.y, "z": pose.z, "yaw": pose.yaw},
+        "radar_spec": scn.radar_spec.to_dict(),
+        "points": int(len(points)),
+        "truth_vehicle_frames_in_region": int(truth["in_region"].sum()) if len(truth) else 0,
+        "occluded_vehicle_frames_in_region": int((truth["in_region"] & truth["occluded"]).sum())
+        if len(truth) else 0,
+        "methods": methods,
+    }
+    if sumo_stats is not None:
+        summary["sumo"] = sumo_stats
+    if stage is not None:
+        total = sum(stage.values())
+        summary["stage_seconds"] = stage
+        summary["loop_frames_per_s"] = frames / total if total else math.nan
+    return _jsonable(summary)
+
+
+def write_run(out_dir: Path, tables: dict[str, pd.DataFrame], summary: dict) -> None:
+    """Write the run directory: every file into a temporary folder beside it, then
+    renamed into place, summary.json last."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".writing-", dir=out))
+    try:
+        for name, df in tables.items():
+            df.to_parquet(tmp / f"{name}.parquet", index=False)
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False))
+        stale = out / "summary.json"
+        if stale.exists():
+            stale.unlink()           # the folder is incomplete until the new one lands
+        for name in tables:
+            os.replace(tmp / f"{name}.parquet", out / f"{name}.parquet")
+        os.replace(tmp / "summary.json", out / "summary.json")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run(scn: Scenario, out_dir: str | Path | None = None, quiet: bool = True) -> dict:
+    """Simulate, score and (with out_dir) write the run directory. Returns the summary."""
+    truth, points, corrections, detections, busy, stage, stats = simulate(scn, quiet)
+    summary = summarize(scn, truth, points, corrections, detections, busy, stats, stage)
+    if out_dir is not None:
+        write_run(Path(out_dir), {"truth": truth, "points": points, "corrections": corrections,
+                                  "detections": detections}, summary)
+    return summary
+
+
+def load_run(run_dir: str | Path):
+    """Read a run directory back: (summary, truth, points, corrections, detections)."""
+    d = Path(run_dir)
+    if not (d / "summary.json").exists():
+        raise ValueError(f"{d} is not a complete run directory (no summary.json)")
+    summary = json.loads((d / "summary.json").read_text())
+    return (summary, *(pd.read_parquet(d / f"{n}.parquet")
+                       for n in ("truth", "points", "corrections", "detections")))

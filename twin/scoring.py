@@ -1,0 +1,229 @@
+"""Scoring detections against the simulated truth. Pure functions of the run
+directory's tables (DESIGN.md), so anyone can recompute summary.json from them.
+
+Rules (mmTunnel Section 3.1, DESIGN.md):
+
+* truth = vehicles whose box centre is in the sensing region (``in_region``:
+  50-350 m from the radar along the road, inside the tunnel); detections outside
+  the region are ignored;
+* per frame, Hungarian minimum-distance matching between detections and truth
+  (scipy's linear_sum_assignment); a matched pair is a TP when, in the road frame
+  at the truth vehicle, |lateral error| <= 1.5 m and |longitudinal error| <= 5 m,
+  else one FP and one FN; unmatched detections are FP, unmatched truth FN.
+  Pairs that cannot be a TP cost 1e6 extra, so the matching maximizes TPs first
+  and minimizes distance among them.
+
+The paper chose 5 m "to account for the size of large trucks, which can exceed
+10 m": a detection anywhere on a ~10 m truck counts. A radar sees a long vehicle
+at its near end, 6 m (12 m box truck) to 8 m (tractor-trailer) from its centre,
+so the centre rule alone could never count one. The longitudinal bound is
+therefore max(5 m, length / 2) - the paper's 5 m for every vehicle up to 10 m,
+the vehicle's own extent beyond (``strict=True`` keeps 5 m for all).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+from scipy.optimize import linear_sum_assignment
+
+LAT_MAX_M = 1.5
+LON_MAX_M = 5.0
+RANGE_BINS_M = (50, 100, 150, 200, 250, 300, 350)
+_BIG = 1e6
+
+
+def prf(tp: int, fp: int, fn: int) -> dict:
+    """Precision, recall, F1 (NaN when undefined) with the counts."""
+    p = tp / (tp + fp) if tp + fp else math.nan
+    r = tp / (tp + fn) if tp + fn else math.nan
+    f = 2 * p * r / (p + r) if tp else (0.0 if (tp + fp) and (tp + fn) else math.nan)
+    return {"precision": p, "recall": r, "f1": f, "tp": int(tp), "fp": int(fp), "fn": int(fn)}
+
+
+def lon_limit(length, strict: bool = False):
+    """Longitudinal TP bound per truth vehicle, m: max(5, length / 2) (5 if strict)."""
+    length = np.asarray(length, dtype=float)
+    return np.full(length.shape, LON_MAX_M) if strict else np.maximum(LON_MAX_M, length / 2)
+
+
+def match_frame(tx, ty, th, dx, dy, lon_max=LON_MAX_M):
+    """Match one frame. tx, ty, th: truth centres and road headings; dx, dy:
+    detections; lon_max: scalar or per-truth longitudinal bound (m). Returns
+    (pairs (k, 2) [truth, det], tp (k,) bool, lat (k,), lon (k,))."""
+    if len(tx) == 0 or len(dx) == 0:
+        z = np.zeros(0)
+        return np.zeros((0, 2), int), np.zeros(0, bool), z, z
+    ex = dx[None, :] - tx[:, None]
+    ey = dy[None, :] - ty[:, None]
+    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+    lon = ex * c + ey * s
+    lat = -ex * s + ey * c
+    lon_max = np.broadcast_to(np.asarray(lon_max, dtype=float), np.shape(tx))[:, None]
+    ok = (np.abs(lat) <= LAT_MAX_M) & (np.abs(lon) <= lon_max)
+    cost = np.hypot(ex, ey) + np.where(ok, 0.0, _BIG)
+    r, k = linear_sum_assignment(cost)
+    return np.column_stack([r, k]), ok[r, k], lat[r, k], lon[r, k]
+
+
+def match(truth: pd.DataFrame, dets: pd.DataFrame, strict: bool = False):
+    """Frame-by-frame matching of one method. Adds ``tp`` (and matched track) to copies
+    of the in-region truth and detection rows."""
+    tr = truth[truth["in_region"]].copy()
+    de = dets[dets["in_region"]].copy()
+    tr["tp"] = False
+    tr["track_id"] = -1
+    de["tp"] = False
+    tr_groups = {f: g.index.to_numpy() for f, g in tr.groupby("frame")}
+    de_groups = {f: g.index.to_numpy() for f, g in de.groupby("frame")}
+    t_tp = np.zeros(len(tr), bool)
+    t_track = np.full(len(tr), -1)
+    d_tp = np.zeros(len(de), bool)
+    tpos = pd.Series(np.arange(len(tr)), index=tr.index)
+    dpos = pd.Series(np.arange(len(de)), index=de.index)
+    txa, tya, tha = tr["x"].to_numpy(), tr["y"].to_numpy(), tr["road_heading"].to_numpy()
+    tlim = lon_limit(tr["length"].to_numpy(), strict)
+    dxa, dya = de["x"].to_numpy(), de["y"].to_numpy()
+    dtrack = de["track_id"].to_numpy()
+    for f, ti in tr_groups.items():
+        di = de_groups.get(f)
+        if di is None:
+            continue
+        a, b = tpos[ti].to_numpy(), dpos[di].to_numpy()
+        pairs, tp, _, _ = match_frame(txa[a], tya[a], tha[a], dxa[b], dya[b], tlim[a])
+        if len(pairs):
+            ta, db = a[pairs[tp, 0]], b[pairs[tp, 1]]
+            t_tp[ta] = True
+            d_tp[db] = True
+            t_track[ta] = dtrack[db]
+    tr["tp"], tr["track_id"], de["tp"] = t_tp, t_track, d_tp
+    return tr, de
+
+
+def score_method(truth: pd.DataFrame, dets: pd.DataFrame, points: pd.DataFrame | None = None,
+                 corrections: pd.DataFrame | None = None, strict: bool = False) -> dict:
+    """All figures of one method. ``truth`` and ``dets`` as in truth.parquet and
+    detections.parquet (one method); ``points``/``corrections`` for ghost_in_box."""
+    tr, de = match(truth, dets, strict)
+    tp = int(tr["tp"].sum())
+    fn = int(len(tr) - tp)
+    fp = int(len(de) - de["tp"].sum())
+    out = prf(tp, fp, fn)
+    occ = tr[tr["occluded"]]
+    out["occluded_frames"] = int(len(occ))
+    out["occluded_recall"] = float(occ["tp"].mean()) if len(occ) else math.nan
+    reach = occ[occ["ghost_points"] > 0]
+    out["occluded_reachable_frames"] = int(len(reach))
+    out["occluded_recall_reachable"] = float(reach["tp"].mean()) if len(reach) else math.nan
+    vis = tr[~tr["occluded"]]
+    out["visible_recall"] = float(vis["tp"].mean()) if len(vis) else math.nan
+    # by vehicle class: recall (an FP has no class)
+    out["by_class"] = {c: {"tp": int(g["tp"].sum()), "fn": int((~g["tp"]).sum()),
+                           "recall": float(g["tp"].mean())} for c, g in tr.groupby("vclass")}
+    # by range bin: TP/FN by the truth's distance, FP by the detection's
+    bins = np.array(RANGE_BINS_M)
+    tb = np.digitize(tr["ds"], bins) - 1
+    db = np.digitize(de["ds"], bins) - 1
+    out["by_range"] = {}
+    for i in range(len(bins) - 1):
+        key = f"{bins[i]}-{bins[i + 1]}"
+        tpi = int(tr["tp"][tb == i].sum())
+        out["by_range"][key] = prf(tpi, int((~de["tp"][db == i]).sum()),
+                                   int((tb == i).sum()) - tpi)
+    # by the number of vehicles in range in the frame
+    count = tr.groupby("frame")["vehicle_id"].transform("size")
+    fcount = count.groupby(tr["frame"]).first()
+    dcount = de["frame"].map(fcount).fillna(0).astype(int)
+    out["by_count"] = {}
+    for n in sorted(set(count.astype(int))):
+        key = str(n) if n < 12 else "12+"
+        sel_t = (count.astype(int) == n) if n < 12 else (count >= 12)
+        sel_d = (dcount == n) if n < 12 else (dcount >= 12)
+        tpi = int(tr["tp"][sel_t].sum())
+        prev = out["by_count"].get(key, {"tp": 0, "fp": 0, "fn": 0})
+        out["by_count"][key] = prf(prev["tp"] + tpi,
+                                   prev["fp"] + int((~de["tp"][sel_d]).sum()),
+                                   prev["fn"] + int(sel_t.sum()) - tpi)
+    out["spatial_lag_m"], out["vehicles_detected"], out["vehicles_in_region"] = _lag(tr)
+    out.update(_tracking_metrics(tr, de))
+    if points is not None and corrections is not None:
+        out.update(ghost_in_box(truth, points, corrections))
+    return out
+
+
+def _lag(tr: pd.DataFrame):
+    """mmTunnel Fig. 13b: distance from where a vehicle enters the sensing region to
+    where it is first detected (first TP), mean over detected vehicles, m."""
+    if len(tr) == 0:
+        return math.nan, 0, 0
+    g = tr.sort_values("frame").groupby("vehicle_id")
+    entry = g["ds"].first()
+    first_tp = tr[tr["tp"]].sort_values("frame").groupby("vehicle_id")["ds"].first()
+    lag = (first_tp - entry.reindex(first_tp.index)).abs()
+    return (float(lag.mean()) if len(lag) else math.nan), int(len(first_tp)), int(len(entry))
+
+
+def _tracking_metrics(tr: pd.DataFrame, de: pd.DataFrame) -> dict:
+    """MOTA, MOTP, IDF1, ID switches and fragmentations with motmetrics; distances are
+    Euclidean, NaN (no match possible) outside the TP box."""
+    import motmetrics as mm
+
+    acc = mm.MOTAccumulator(auto_id=False)
+    tr = tr.assign(oid=pd.factorize(tr["vehicle_id"])[0])   # motmetrics wants numeric ids
+    frames = np.union1d(tr["frame"].unique(), de["frame"].unique())
+    tg = dict(tuple(tr.groupby("frame")))
+    dg = dict(tuple(de.groupby("frame")))
+    empty_t = tr.iloc[:0]
+    empty_d = de.iloc[:0]
+    for f in frames:
+        t = tg.get(f, empty_t)
+        d = dg.get(f, empty_d)
+        if len(t) and len(d):
+            ex = d["x"].to_numpy()[None, :] - t["x"].to_numpy()[:, None]
+            ey = d["y"].to_numpy()[None, :] - t["y"].to_numpy()[:, None]
+            h = t["road_heading"].to_numpy()[:, None]
+            lon = ex * np.cos(h) + ey * np.sin(h)
+            lat = -ex * np.sin(h) + ey * np.cos(h)
+            lim = lon_limit(t["length"].to_numpy())[:, None]
+            dist = np.where((np.abs(lat) <= LAT_MAX_M) & (np.abs(lon) <= lim),
+                            np.hypot(ex, ey), np.nan)
+        else:
+            dist = np.zeros((len(t), len(d)))
+        acc.update(t["oid"].tolist(), d["track_id"].tolist(), dist, frameid=int(f))
+    if len(frames) == 0:
+        return {"mota": math.nan, "motp": math.nan, "idf1": math.nan, "id_switches": 0,
+                "fragmentations": 0}
+    mh = mm.metrics.create()
+    s = mh.compute(acc, metrics=["mota", "motp", "idf1", "num_switches", "num_fragmentations"],
+                   name="m")
+    return {"mota": float(s["mota"].iloc[0]), "motp": float(s["motp"].iloc[0]),
+            "idf1": float(s["idf1"].iloc[0]), "id_switches": int(s["num_switches"].iloc[0]),
+            "fragmentations": int(s["num_fragmentations"].iloc[0])}
+
+
+def ghost_in_box(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.DataFrame) -> dict:
+    """Ghost-correction accuracy: of the points the method labels ghosts and that come
+    from a vehicle, the share whose corrected position lies inside that vehicle's box
+    (uncorrected ghosts count as outside), overall and by class."""
+    c = corrections[corrections["is_ghost"]]
+    p = points.loc[c["point"].to_numpy()]
+    from_vehicle = (p["vehicle_id"] != "").to_numpy()
+    c, p = c[from_vehicle], p[from_vehicle]
+    if len(c) == 0:
+        return {"ghost_points": 0, "ghost_in_box": math.nan, "ghost_corrected": math.nan,
+                "ghost_in_box_by_class": {}}
+    key = pd.MultiIndex.from_arrays([p["frame"].to_numpy(), p["vehicle_id"].to_numpy()])
+    tv = truth.set_index(["frame", "vehicle_id"]).reindex(key)
+    ex = c["cx"].to_numpy() - tv["x"].to_numpy()
+    ey = c["cy"].to_numpy() - tv["y"].to_numpy()
+    h = tv["heading"].to_numpy()
+    u = ex * np.cos(h) + ey * np.sin(h)
+    v = -ex * np.sin(h) + ey * np.cos(h)
+    inside = (np.abs(u) <= tv["length"].to_numpy() / 2) & (np.abs(v) <= tv["width"].to_numpy() / 2)
+    inside &= np.isfinite(ex)
+    cls = tv["vclass"].to_numpy()
+    return {"ghost_points": int(len(c)), "ghost_in_box": float(inside.mean()),
+            "ghost_corrected": float(np.isfinite(c["cx"].to_numpy()).mean()),
+            "ghost_in_box_by_class": {k: float(inside[cls == k].mean()) for k in np.unique(cls)}}
