@@ -17,7 +17,8 @@ $(STAMP): $(PY) pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/tunnel-twin demo
+	$(VENV)/bin/tunnel-twin compare examples/demo.toml --out runs/demo
+	$(VENV)/bin/tunnel-twin plot runs/demo --no-gif
 
 test: $(STAMP)
 	$(PY) -m pytest -q

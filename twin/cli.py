@@ -165,6 +165,87 @@ def cmd_detect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _table(summary: dict) -> str:
+    cols = ("precision", "recall", "f1", "occluded_recall", "occluded_recall_reachable",
+            "ghost_in_box", "mota", "idf1", "frames_per_s")
+    head = f"{'method':16s}" + "".join(f"{c[:14]:>15s}" for c in cols)
+    lines = [head]
+    for m, v in summary["methods"].items():
+        cells = []
+        for c in cols:
+            x = v.get(c)
+            cells.append(f"{'n/a':>15s}" if x is None else
+                         (f"{x:15.0f}" if c == "frames_per_s" else f"{x:15.3f}"))
+        lines.append(f"{m:16s}" + "".join(cells))
+    return "\n".join(lines)
+
+
+def _load_scenario(path: str):
+    from twin.scenario import ScenarioError, load
+
+    try:
+        return load(path)
+    except ScenarioError as exc:
+        raise SystemExit(f"tunnel-twin: {exc}") from None
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from twin.run import run
+
+    scn = _load_scenario(args.scenario)
+    summary = run(scn, args.out, quiet=args.quiet)
+    if args.plots:
+        from twin.plots import plot_run
+        plot_run(args.out, gif=True)
+    if not args.quiet:
+        print(_table(summary))
+        print(f"\nrun directory: {args.out}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from twin.plots import method_bars
+    from twin.run import run
+
+    scn = _load_scenario(args.scenario)
+    out = Path(args.out) if args.out else Path("runs") / scn.name
+    summary = run(scn, out, quiet=args.quiet)
+    table = _table(summary)
+    (out / "methods.txt").write_text(table + "\n")
+    method_bars(out, summary)
+    print(f"{scn.name}: {summary['frames']} frames, "
+          f"{summary['truth_vehicle_frames_in_region']} vehicle-frames in range "
+          f"({summary['occluded_vehicle_frames_in_region']} occluded)\n")
+    print(table)
+    print(f"\nsaved: {out / 'methods.txt'}, {out / 'methods.png'}")
+    return 0
+
+
+def cmd_suite(args: argparse.Namespace) -> int:
+    from twin.scenario import ScenarioError
+    from twin.suite import run_suite
+
+    try:
+        records = run_suite(args.folder, junit=args.junit, out_dir=args.out, quiet=args.quiet,
+                            log=(lambda *_: None) if args.quiet else print)
+    except ScenarioError as exc:
+        raise SystemExit(f"tunnel-twin suite: {exc}") from None
+    bad = [r for r in records if not r["ok"]]
+    print(f"{len(records) - len(bad)} passed, {len(bad)} failed")
+    return 1 if bad else 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from twin.plots import plot_run
+
+    try:
+        paths = plot_run(args.run_dir, gif=not args.no_gif)
+    except ValueError as exc:
+        raise SystemExit(f"tunnel-twin plot: {exc}") from None
+    print("\n".join(str(p) for p in paths))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tunnel-twin", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -178,6 +259,27 @@ def build_parser() -> argparse.ArgumentParser:
     n = sub.add_parser("network", help="build (or reuse) a SUMO network, print its path")
     n.add_argument("tunnel", help="a preset name or a TOML file with a TunnelSpec table")
     n.set_defaults(func=cmd_network)
+    r = sub.add_parser("run", help="run a scenario, write its run directory")
+    r.add_argument("scenario")
+    r.add_argument("--out", required=True)
+    r.add_argument("--plots", action="store_true", help="also write the plots and the replay")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=cmd_run)
+    c = sub.add_parser("compare", help="run a scenario and print/save the method table")
+    c.add_argument("scenario")
+    c.add_argument("--out", help="run directory (default runs/NAME)")
+    c.add_argument("--quiet", action="store_true")
+    c.set_defaults(func=cmd_compare)
+    su = sub.add_parser("suite", help="run every scenario of a folder, check [expect]")
+    su.add_argument("folder")
+    su.add_argument("--junit", help="write JUnit XML here")
+    su.add_argument("--out", help="keep each run directory under this folder")
+    su.add_argument("--quiet", action="store_true")
+    su.set_defaults(func=cmd_suite)
+    pl = sub.add_parser("plot", help="plots (PNG) and a replay (GIF) of a run directory")
+    pl.add_argument("run_dir")
+    pl.add_argument("--no-gif", action="store_true")
+    pl.set_defaults(func=cmd_plot)
     m = sub.add_parser("model", help="print the detector's segmented tunnel model as JSON")
     m.add_argument("tunnel", help="a preset name or a TOML file (TunnelSpec or detector tunnel)")
     m.add_argument("--range-res", type=float, default=2.0, help="error budget, m (2)")

@@ -32,6 +32,9 @@ from scipy.optimize import linear_sum_assignment
 LAT_MAX_M = 1.5
 LON_MAX_M = 5.0
 RANGE_BINS_M = (50, 100, 150, 200, 250, 300, 350)
+#: ghost_in_box counts a corrected point within this of the box: scattering centres
+#: sit on the faces (2 cm out), and range noise is 0.25 m (1 sigma).
+BOX_MARGIN_M = 0.25
 _BIG = 1e6
 
 
@@ -206,7 +209,7 @@ def _tracking_metrics(tr: pd.DataFrame, de: pd.DataFrame) -> dict:
 def ghost_in_box(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.DataFrame) -> dict:
     """Ghost-correction accuracy: of the points the method labels ghosts and that come
     from a vehicle, the share whose corrected position lies inside that vehicle's box
-    (uncorrected ghosts count as outside), overall and by class."""
+    grown by BOX_MARGIN_M (uncorrected ghosts count as outside), overall and by class."""
     c = corrections[corrections["is_ghost"]]
     p = points.loc[c["point"].to_numpy()]
     from_vehicle = (p["vehicle_id"] != "").to_numpy()
@@ -221,7 +224,8 @@ def ghost_in_box(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.Data
     h = tv["heading"].to_numpy()
     u = ex * np.cos(h) + ey * np.sin(h)
     v = -ex * np.sin(h) + ey * np.cos(h)
-    inside = (np.abs(u) <= tv["length"].to_numpy() / 2) & (np.abs(v) <= tv["width"].to_numpy() / 2)
+    inside = ((np.abs(u) <= tv["length"].to_numpy() / 2 + BOX_MARGIN_M)
+              & (np.abs(v) <= tv["width"].to_numpy() / 2 + BOX_MARGIN_M))
     inside &= np.isfinite(ex)
     cls = tv["vclass"].to_numpy()
     return {"ghost_points": int(len(c)), "ghost_in_box": float(inside.mean()),

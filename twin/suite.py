@@ -1,0 +1,98 @@
+"""Scenario suites: run every scenario of a folder, check its [expect] bounds, write
+JUnit XML for a user's CI."""
+
+from __future__ import annotations
+
+import math
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from .run import run
+from .scenario import ScenarioError, load
+
+
+def check_expect(summary: dict, expect: dict) -> list[str]:
+    """The violated bounds of ``expect`` in ``summary`` (empty when all hold)."""
+    failures = []
+    methods = summary["methods"]
+    for key, bounds in expect.items():
+        if key == "f1_order":
+            f1 = [methods[m]["f1"] for m in bounds]
+            for (a, fa), (b, fb) in zip(zip(bounds, f1), zip(bounds[1:], f1[1:])):
+                if fa is None or fb is None or not fa > fb:
+                    failures.append(f"f1_order: F1 {a}={_fmt(fa)} is not above {b}={_fmt(fb)}")
+            continue
+        metric, kind = key.rsplit("_", 1)
+        for m, bound in bounds.items():
+            value = methods[m].get(metric)
+            ok = value is not None and not (isinstance(value, float) and math.isnan(value)) and (
+                value >= bound if kind == "min" else value <= bound)
+            if not ok:
+                rel = ">=" if kind == "min" else "<="
+                failures.append(f"{metric} of {m} = {_fmt(value)}, expected {rel} {bound}")
+    return failures
+
+
+def _fmt(v) -> str:
+    return "n/a" if v is None else f"{v:.4f}"
+
+
+def scenario_files(folder: str | Path) -> list[Path]:
+    """The scenario files of a folder: *.toml, except names starting with '_'."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ScenarioError(f"suite folder not found: {folder}")
+    files = sorted(p for p in folder.glob("*.toml") if not p.name.startswith("_"))
+    if not files:
+        raise ScenarioError(f"{folder}: no scenario files (*.toml)")
+    return files
+
+
+def run_suite(folder: str | Path, junit: str | Path | None = None, out_dir=None,
+              quiet: bool = True, log=print) -> list[dict]:
+    """Run every scenario; returns one record per scenario (name, ok, failures, time,
+    summary). Every file is validated before the first one runs."""
+    files = scenario_files(folder)
+    scenarios = [load(p) for p in files]          # bad input fails before any SUMO run
+    records = []
+    for path, scn in zip(files, scenarios):
+        t0 = time.perf_counter()
+        try:
+            summary = run(scn, Path(out_dir) / scn.name if out_dir else None, quiet=quiet)
+            failures = check_expect(summary, scn.expect)
+            error = None
+        except Exception as exc:  # a crash of a user's plugin is a failed case, not a crash
+            summary, failures, error = None, [], f"{type(exc).__name__}: {exc}"
+        rec = {"name": scn.name, "file": str(path), "ok": not failures and error is None,
+               "failures": failures, "error": error, "seconds": time.perf_counter() - t0,
+               "summary": summary}
+        records.append(rec)
+        status = "ok" if rec["ok"] else "FAILED"
+        log(f"{status:6s} {scn.name} ({rec['seconds']:.1f} s)")
+        for f in failures:
+            log(f"       {f}")
+        if error:
+            log(f"       error: {error}")
+    if junit:
+        write_junit(junit, records)
+    return records
+
+
+def write_junit(path: str | Path, records: list[dict]) -> None:
+    suite = ET.Element("testsuite", name="tunnel-twin", tests=str(len(records)),
+                       failures=str(sum(bool(r["failures"]) for r in records)),
+                       errors=str(sum(r["error"] is not None for r in records)),
+                       time=f"{sum(r['seconds'] for r in records):.3f}")
+    for r in records:
+        case = ET.SubElement(suite, "testcase", classname="scenarios", name=r["name"],
+                             file=r["file"], time=f"{r['seconds']:.3f}")
+        if r["failures"]:
+            ET.SubElement(case, "failure", message="; ".join(r["failures"])).text = \
+                "\n".join(r["failures"])
+        if r["error"]:
+            ET.SubElement(case, "error", message=r["error"]).text = r["error"]
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    ET.ElementTree(suite).write(tmp, encoding="utf-8", xml_declaration=True)
+    tmp.replace(path)
