@@ -1,0 +1,271 @@
+"""The twin: scoring rules, the closed loop end to end, run directories, suites."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from sumo_networks.simulation import Simulation
+from twin import cli
+from twin.run import load_run, run, write_run
+from twin.scenario import ScenarioError, from_dict, load
+from twin.scoring import match_frame, score_method
+from twin.suite import check_expect, run_suite
+
+BASE = {
+    "name": "t", "seed": 1, "duration_s": 12.0,
+    "tunnel": {"preset": "straight"},
+    "radar": {"placement": "entrance"},
+    "traffic": {"vehicle": [{"vclass": "car", "lane": 0, "speed_mps": 15.0,
+                             "depart_station_m": 60.0},
+                            {"vclass": "box_truck", "lane": 1, "speed_mps": 15.0,
+                             "depart_station_m": 40.0}]},
+}
+
+
+def frame_tables(truth_rows, det_rows):
+    """Hand-made truth and detections tables in the run-directory schema."""
+    cols = ["frame", "vehicle_id", "vclass", "x", "y", "heading", "road_heading", "ds",
+            "length", "width", "occluded", "in_region", "ghost_points"]
+    truth = pd.DataFrame(truth_rows, columns=cols)
+    dets = pd.DataFrame(det_rows, columns=["frame", "track_id", "x", "y", "ds", "in_region"])
+    return truth, dets
+
+
+def car(frame, vid, x, y, occluded=False, in_region=True, length=4.5):
+    return [frame, vid, "car", x, y, 0.0, 0.0, x, length, 1.8, occluded, in_region, 0]
+
+
+def test_lateral_and_longitudinal_thresholds():
+    truth, dets = frame_tables(
+        [car(0, "a", 100.0, -2.0), car(0, "b", 150.0, 2.0), car(0, "c", 200.0, -2.0),
+         car(0, "d", 250.0, 2.0)],
+        [[0, 1, 104.9, -2.0, 104.9, True],      # lon 4.9: TP
+         [0, 2, 150.0, 3.4, 150.0, True],       # lat 1.4: TP
+         [0, 3, 205.2, -2.0, 205.2, True],      # lon 5.2: FP + FN
+         [0, 4, 250.0, 3.6, 250.0, True]])      # lat 1.6: FP + FN
+    s = score_method(truth, dets)
+    assert (s["tp"], s["fp"], s["fn"]) == (2, 2, 2)
+    assert s["precision"] == pytest.approx(0.5) and s["recall"] == pytest.approx(0.5)
+    assert s["f1"] == pytest.approx(0.5)
+
+
+def test_long_vehicle_counts_along_its_body():
+    truck = [0, "t", "box_truck", 100.0, -2.0, 0.0, 0.0, 100.0, 12.0, 2.55, False, True, 0]
+    truth, dets = frame_tables([truck], [[0, 1, 94.2, -2.0, 94.2, True]])   # its rear face
+    assert score_method(truth, dets)["tp"] == 1
+    assert score_method(truth, dets, strict=True)["tp"] == 0           # the paper's 5 m alone
+
+
+def test_detections_outside_the_region_are_ignored():
+    truth, dets = frame_tables(
+        [car(0, "a", 100.0, -2.0), car(0, "far", 360.0, -2.0, in_region=False)],
+        [[0, 1, 100.0, -2.0, 100.0, True], [0, 2, 360.0, -2.0, 360.0, False],
+         [0, 3, 30.0, 2.0, 30.0, False]])
+    s = score_method(truth, dets)
+    assert (s["tp"], s["fp"], s["fn"]) == (1, 0, 0)
+
+
+def test_hungarian_resolves_a_one_to_one_conflict():
+    # greedy nearest-first would give detection 1 to truth b (0.5 m) and leave a
+    # unmatched; the optimal assignment makes both TPs
+    truth, dets = frame_tables(
+        [car(0, "a", 100.0, -2.0), car(0, "b", 104.0, -2.0)],
+        [[0, 1, 103.5, -2.0, 103.5, True], [0, 2, 108.5, -2.0, 108.5, True]])
+    s = score_method(truth, dets)
+    assert (s["tp"], s["fp"], s["fn"]) == (2, 0, 0)
+    pairs, tp, _, _ = match_frame(np.array([100.0, 104.0]), np.array([-2.0, -2.0]),
+                                  np.zeros(2), np.array([103.5, 108.5]), np.array([-2.0, -2.0]))
+    assert sorted(map(tuple, pairs)) == [(0, 0), (1, 1)] and tp.all()
+
+
+def test_occluded_recall_and_breakdowns():
+    truth, dets = frame_tables(
+        [car(0, "a", 100.0, -2.0), car(0, "b", 120.0, -2.0, occluded=True),
+         car(1, "a", 101.0, -2.0), car(1, "b", 121.0, -2.0, occluded=True)],
+        [[0, 1, 100.0, -2.0, 100.0, True], [1, 1, 101.0, -2.0, 101.0, True],
+         [1, 2, 121.0, -2.0, 121.0, True]])
+    s = score_method(truth, dets)
+    assert s["occluded_recall"] == pytest.approx(0.5)
+    assert s["visible_recall"] == pytest.approx(1.0)
+    assert s["by_range"]["100-150"]["tp"] == 3
+    assert s["by_count"]["2"]["recall"] == pytest.approx(0.75)
+    assert s["spatial_lag_m"] == pytest.approx(0.5)        # a at once (0), b one frame late (1)
+
+
+# -- the closed loop ------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def e2e_run(tmp_path_factory):
+    scn = from_dict(BASE | {"name": "e2e", "detector": {"plugins": ["plugins:GhostRemovalPlugin"]}})
+    out = tmp_path_factory.mktemp("run")
+    summary = run(scn, out)
+    return out, summary
+
+
+def test_end_to_end_summary_agrees_with_the_parquet_files(e2e_run):
+    out, summary = e2e_run
+    s, truth, points, corr, dets = load_run(out)
+    assert s == json.loads(json.dumps(summary))
+    assert set(s["methods"]) == {"raw", "ghost_removal", "least_distance", "least_path_loss",
+                                 "curve_model", "mmtunnel", "GhostRemovalPlugin"}
+    assert s["frames"] == 120 and truth["frame"].nunique() == 120
+    assert len(points) == s["points"] and len(corr) == 7 * len(points)
+    # independent recomputation of TP/FP/FN from the files
+    for m, v in s["methods"].items():
+        d = dets[(dets["method"] == m) & dets["in_region"]]
+        tp = fp = fn = 0
+        for f, tf in truth[truth["in_region"]].groupby("frame"):
+            df = d[d["frame"] == f]
+            ex = df["x"].to_numpy()[None, :] - tf["x"].to_numpy()[:, None]
+            ey = df["y"].to_numpy()[None, :] - tf["y"].to_numpy()[:, None]
+            ok = (np.abs(ey) <= 1.5) & (np.abs(ex) <= np.maximum(5.0, tf["length"].to_numpy()[:, None] / 2))
+            r, c = linear_sum_assignment(np.hypot(ex, ey) + np.where(ok, 0, 1e6))
+            hits = int(ok[r, c].sum())
+            tp += hits
+            fn += len(tf) - hits
+            fp += len(df) - hits
+        fp += int(((d["frame"].isin(set(d["frame"]) - set(truth[truth["in_region"]]["frame"])))).sum())
+        assert (v["tp"], v["fp"], v["fn"]) == (tp, fp, fn), m
+        assert v["f1"] == pytest.approx(2 * tp / (2 * tp + fp + fn), abs=1e-12)
+    # the plugin is the ghost_removal baseline: identical figures
+    assert s["methods"]["GhostRemovalPlugin"]["tp"] == s["methods"]["ghost_removal"]["tp"]
+    assert s["methods"]["mmtunnel"]["recall"] > 0.8          # two vehicles, clear view
+    # the region rule is visible in the files
+    assert {"s", "in_region"} <= set(dets.columns)
+    assert (truth.loc[truth["in_region"], "ds"].between(50, 350)).all()
+
+
+def test_run_directory_is_written_atomically(tmp_path, monkeypatch, e2e_run):
+    out, _ = e2e_run
+    _, truth, points, corr, dets = load_run(out)
+    target = tmp_path / "run"
+    write_run(target, {"truth": truth}, {"ok": 1})
+    assert (target / "summary.json").exists()
+    calls = {"n": 0}
+    real = pd.DataFrame.to_parquet
+
+    def flaky(self, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError("disk full")
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(pd.DataFrame, "to_parquet", flaky)
+    with pytest.raises(OSError, match="disk full"):
+        write_run(target, {"truth": truth, "points": points}, {"ok": 2})
+    # the old complete run is still there, nothing half-written landed
+    assert json.loads((target / "summary.json").read_text()) == {"ok": 1}
+    assert sorted(p.name for p in target.iterdir()) == ["summary.json", "truth.parquet"]
+
+
+def test_plots_are_written(e2e_run):
+    out, _ = e2e_run
+    from twin.plots import plot_run, replay
+
+    paths = plot_run(out, gif=False)
+    assert [p.name for p in paths] == ["bird_eye.png", "methods.png", "f1_range.png", "f1_count.png"]
+    assert all(p.stat().st_size > 10_000 for p in paths)
+    s, truth, points, corr, dets = load_run(out)
+    gif = replay(out, s, truth, points, corr, dets, every=10, max_frames=6)
+    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
+# -- bad input fails before SUMO starts ---------------------------------------------------
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"duraton_s": 5.0}, r"unknown key 'duraton_s' \(did you mean 'duration_s'\?\)"),
+    ({"duration_s": -1.0}, r"duration_s must be a number in \(0, 7200\]"),
+    ({"radar": {"placement": "entrance", "height_m": 9.0}}, r"outside the tunnel cross-section"),
+    ({"radar": {"placment": "exit"}}, r"\[radar\] unknown key 'placment' \(did you mean 'placement'\?\)"),
+    ({"traffic": {"vehicle": [{"vclass": "car", "lane": 3}]}}, r"lane must be an integer in \[0, 1\]"),
+    ({"detector": {"methods": ["mmtunel"]}}, r"unknown method 'mmtunel' \(did you mean 'mmtunnel'\?\)"),
+    ({"detector": {"plugins": ["nowhere:Thing"]}}, r"plugin 'nowhere:Thing' cannot be loaded"),
+    ({"detector": {"plugins": ["plugins:NoProcess"]}}, r"has no process\(points, t\) method"),
+    ({"expect": {"f1_min": {"nope": 0.5}}}, r"names method\(s\) \['nope'\] not run"),
+    ({"tunnel": {"preset": "stright"}}, r"unknown tunnel preset 'stright'"),
+    ({"traffic": {"event": [{"kind": "flood"}]}}, r"kind must be one of speed_limit"),
+])
+def test_bad_scenarios_fail_before_sumo_starts(change, match):
+    t0 = time.perf_counter()
+    with pytest.raises(ScenarioError, match=match):
+        from_dict(BASE | change, source="bad.toml")
+    assert Simulation._active is None
+    assert time.perf_counter() - t0 < 1.0
+
+
+def test_scenario_file_errors_name_the_file(tmp_path):
+    p = tmp_path / "broken.toml"
+    p.write_text("name = 'x'\nseed = 1\nduration_s = 5\n[tunnel]\npreset='straight'\n[radar]\nideal = 'yes'\n")
+    with pytest.raises(ScenarioError, match=r"broken\.toml"):
+        load(p)
+    with pytest.raises(SystemExit, match=r"broken\.toml"):
+        cli.main(["run", str(p), "--out", str(tmp_path / "o")])
+
+
+# -- suites ------------------------------------------------------------------------------
+
+
+def test_library_suite_passes_and_shows_the_effects(tmp_path):
+    junit = tmp_path / "junit.xml"
+    records = run_suite("scenarios", junit=junit, log=lambda *_: None)
+    assert len(records) == 19
+    bad = [(r["name"], r["failures"], r["error"]) for r in records if not r["ok"]]
+    assert not bad
+    root = ET.parse(junit).getroot()
+    assert root.get("tests") == "19" and root.get("failures") == "0"
+    by = {r["name"]: r["summary"]["methods"] for r in records}
+    for name, m in by.items():
+        assert m["ghost_removal"]["f1"] > m["raw"]["f1"], name
+    # occlusion with ghost paths: mmtunnel recovers occluded vehicles raw cannot
+    for name in ("occlusion-straight-entrance", "occlusion-straight-exit"):
+        m = by[name]
+        assert m["mmtunnel"]["occluded_recall"] > m["raw"]["occluded_recall"] + 0.2, name
+        assert (m["mmtunnel"]["occluded_recall_reachable"]
+                > (m["raw"]["occluded_recall_reachable"] or 0.0) + 0.5), name
+    # inside the unrecoverable shadow no method sees the occluded car
+    for name in ("occlusion-close-straight-entrance", "occlusion-close-straight-exit"):
+        assert by[name]["mmtunnel"]["occluded_recall"] == 0.0
+        assert by[name]["mmtunnel"]["occluded_reachable_frames"] == 0
+
+
+def test_a_broken_plugin_fails_the_suite_with_a_readable_report(tmp_path, capsys):
+    folder = tmp_path / "suite"
+    folder.mkdir()
+    import tomli_w
+
+    good = BASE | {"name": "good", "detector": {"methods": ["ghost_removal"]},
+                   "expect": {"f1_min": {"ghost_removal": 0.5}}}
+    broken = BASE | {"name": "broken", "detector": {"methods": ["ghost_removal"],
+                                                    "plugins": ["plugins:BrokenDetector"]},
+                     "expect": {"f1_min": {"BrokenDetector": 0.5}}}
+    crash = BASE | {"name": "crash", "detector": {"methods": [], "plugins": ["plugins:CrashingDetector"]}}
+    for d in (good, broken, crash):
+        (folder / f"{d['name']}.toml").write_text(tomli_w.dumps(d))
+    junit = tmp_path / "j.xml"
+    code = cli.main(["suite", str(folder), "--junit", str(junit)])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert "FAILED broken" in out and "f1 of BrokenDetector = 0.0000, expected >= 0.5" in out
+    assert "FAILED crash" in out and "RuntimeError: firmware fault" in out
+    assert "ok     good" in out and "1 passed, 2 failed" in out
+    cases = {c.get("name"): c for c in ET.parse(junit).getroot()}
+    assert cases["broken"].find("failure") is not None
+    assert cases["crash"].find("error") is not None
+    assert cases["good"].find("failure") is None
+
+
+def test_check_expect_order_and_bounds():
+    s = {"methods": {"a": {"f1": 0.9, "recall": 0.5}, "b": {"f1": 0.95, "recall": 0.7}}}
+    assert check_expect(s, {"f1_min": {"a": 0.8}}) == []
+    assert check_expect(s, {"recall_max": {"b": 0.6}}) == ["recall of b = 0.7000, expected <= 0.6"]
+    assert check_expect(s, {"f1_order": ["a", "b"]}) == ["f1_order: F1 a=0.9000 is not above b=0.9500"]
