@@ -168,14 +168,16 @@ def cmd_detect(args: argparse.Namespace) -> int:
 def _table(summary: dict) -> str:
     cols = ("precision", "recall", "f1", "occluded_recall", "occluded_recall_reachable",
             "ghost_in_box", "mota", "idf1", "frames_per_s")
-    head = f"{'method':16s}" + "".join(f"{c[:14]:>15s}" for c in cols)
+    heads = ("precision", "recall", "F1", "occl. recall", "occl. w/ path", "ghost in box",
+             "MOTA", "IDF1", "frames/s")
+    head = f"{'method':16s}" + "".join(f"{h:>14s}" for h in heads)
     lines = [head]
     for m, v in summary["methods"].items():
         cells = []
         for c in cols:
             x = v.get(c)
-            cells.append(f"{'n/a':>15s}" if x is None else
-                         (f"{x:15.0f}" if c == "frames_per_s" else f"{x:15.3f}"))
+            cells.append(f"{'n/a':>14s}" if x is None else
+                         (f"{x:14.0f}" if c == "frames_per_s" else f"{x:14.3f}"))
         lines.append(f"{m:16s}" + "".join(cells))
     return "\n".join(lines)
 
