@@ -248,6 +248,37 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from twin.scenario import ScenarioError
+    from twin.sweep import SweepError, load_sweep, rebuild_results, run_sweep
+
+    log = (lambda *_: None) if args.quiet else print
+    try:
+        if args.rebuild:
+            df = rebuild_results(args.out)
+        else:
+            df = run_sweep(load_sweep(args.sweep), args.out, workers=args.workers,
+                           scheduler=args.scheduler, dask_local=args.dask,
+                           retry_failed=args.retry_failed, log=log)
+    except (SweepError, ScenarioError) as exc:
+        raise SystemExit(f"tunnel-twin sweep: {exc}") from None
+    counts = df["status"].value_counts().to_dict()
+    print(f"results: {Path(args.out) / 'results.parquet'} ({counts})")
+    return 0 if counts.get("failed", 0) == 0 else 1
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from twin.report import make_report
+
+    try:
+        path = make_report(args.sweep_dir)
+    except (ValueError, FileNotFoundError) as exc:
+        raise SystemExit(f"tunnel-twin report: {exc}") from None
+    print(path.read_text())
+    print(f"written: {path.parent}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tunnel-twin", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -282,6 +313,19 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run_dir")
     pl.add_argument("--no-gif", action="store_true")
     pl.set_defaults(func=cmd_plot)
+    sw = sub.add_parser("sweep", help="run a what-if sweep (resumable)")
+    sw.add_argument("sweep", nargs="?", help="SWEEP.toml")
+    sw.add_argument("--out", required=True, help="sweep folder (results.parquet, runs/)")
+    sw.add_argument("--workers", type=int, default=2, help="local processes or Dask workers (2)")
+    sw.add_argument("--scheduler", help="a Dask scheduler address, tcp://host:port")
+    sw.add_argument("--dask", action="store_true", help="run on a Dask LocalCluster")
+    sw.add_argument("--retry-failed", action="store_true", help="run failed runs again")
+    sw.add_argument("--rebuild", action="store_true", help="only rebuild results.parquet")
+    sw.add_argument("--quiet", action="store_true")
+    sw.set_defaults(func=cmd_sweep)
+    rp = sub.add_parser("report", help="tables with CIs over seeds and plots of a sweep")
+    rp.add_argument("sweep_dir")
+    rp.set_defaults(func=cmd_report)
     m = sub.add_parser("model", help="print the detector's segmented tunnel model as JSON")
     m.add_argument("tunnel", help="a preset name or a TOML file (TunnelSpec or detector tunnel)")
     m.add_argument("--range-res", type=float, default=2.0, help="error budget, m (2)")
@@ -304,6 +348,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if getattr(args, "command", None) == "detect" and not args.method:
         args.method = ["mmtunnel"]
+    if getattr(args, "command", None) == "sweep" and not args.sweep and not args.rebuild:
+        raise SystemExit("tunnel-twin sweep: give SWEEP.toml (or --rebuild with --out)")
     if getattr(args, "duration", 1.0) <= 0:
         raise SystemExit(f"--duration must be > 0, got {args.duration}")
     return args.func(args)
