@@ -279,6 +279,21 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_coverage(args: argparse.Namespace) -> int:
+    from twin.coverage import compare_poses
+
+    scn = _load_scenario(args.scenario)
+    poses = [p.strip() for p in args.poses.split(",") if p.strip()]
+    try:
+        table = compare_poses(scn, poses, args.out, truck_gap_m=args.truck_gap,
+                              height_m=args.height)
+    except ValueError as exc:
+        raise SystemExit(f"tunnel-twin coverage: {exc}") from None
+    print(table.to_string(index=False))
+    print(f"written: {Path(args.out) / 'coverage.png'}, coverage.csv, coverage.md")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tunnel-twin", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -326,6 +341,13 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("report", help="tables with CIs over seeds and plots of a sweep")
     rp.add_argument("sweep_dir")
     rp.set_defaults(func=cmd_report)
+    cv = sub.add_parser("coverage", help="coverage maps of radar poses (direct / ghost / none)")
+    cv.add_argument("scenario", help="a scenario (its tunnel and radar spec are used)")
+    cv.add_argument("--poses", default="entrance,exit,wall", help="comma-separated placements")
+    cv.add_argument("--truck-gap", type=float, default=10.0, help="truck-to-car gap, m (10)")
+    cv.add_argument("--height", type=float, default=5.1, help="radar height, m (5.1)")
+    cv.add_argument("--out", required=True)
+    cv.set_defaults(func=cmd_coverage)
     m = sub.add_parser("model", help="print the detector's segmented tunnel model as JSON")
     m.add_argument("tunnel", help="a preset name or a TOML file (TunnelSpec or detector tunnel)")
     m.add_argument("--range-res", type=float, default=2.0, help="error budget, m (2)")

@@ -118,11 +118,19 @@ def expand(spec: dict) -> list[dict]:
         base.setdefault("detector", {})["methods"] = list(spec["methods"])
     grid = []
     for i, ax in enumerate(spec.get("axis", [])):
-        if "key" not in ax or "values" not in ax:
-            raise SweepError(f"{src}: axis[{i}] needs 'key' and 'values'")
+        if "values" not in ax or ("key" not in ax and "keys" not in ax):
+            raise SweepError(f"{src}: axis[{i}] needs 'key' (or 'keys') and 'values'")
         if not ax["values"]:
-            raise SweepError(f"{src}: axis[{i}] ({ax['key']}) is empty")
-        grid.append((ax["key"], list(ax["values"])))
+            raise SweepError(f"{src}: axis[{i}] ({ax.get('key', ax.get('keys'))}) is empty")
+        if "keys" in ax:    # several keys moved together: values are lists, one per key
+            keys_i = list(ax["keys"])
+            for v in ax["values"]:
+                if not isinstance(v, list) or len(v) != len(keys_i):
+                    raise SweepError(f"{src}: axis[{i}] values must be lists of "
+                                     f"{len(keys_i)} (one per key), got {v!r}")
+            grid.append((tuple(keys_i), [tuple(v) for v in ax["values"]]))
+        else:
+            grid.append((ax["key"], list(ax["values"])))
     draws = [{}]
     rnd = spec.get("random")
     if rnd:
@@ -145,7 +153,10 @@ def expand(spec: dict) -> list[dict]:
     keys = [k for k, _ in grid]
     for combo in itertools.product(*[v for _, v in grid]) if grid else [()]:
         for draw in draws:
-            axes = dict(zip(keys, combo)) | draw
+            axes = {}
+            for k, v in zip(keys, combo):
+                axes.update(zip(k, v) if isinstance(k, tuple) else [(k, v)])
+            axes |= draw
             scn = copy.deepcopy(base)
             for k, v in axes.items():
                 set_key(scn, k, v)
