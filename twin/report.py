@@ -34,7 +34,15 @@ def ci95(x: np.ndarray) -> tuple[float, float, int]:
 
 def group_axes(df: pd.DataFrame) -> list[str]:
     """The axis columns a report groups by: every axis except the seed."""
-    return [c for c in df.columns if c.startswith("axis.") and c != "axis.seed"]
+    cols = [c for c in df.columns if c.startswith("axis.") and c != "axis.seed"
+            and df[c].nunique(dropna=False) > 1]
+    # keys moved together (one sweep axis with several keys) are one axis: keep the first
+    out = []
+    for c in cols:
+        if not any(df.groupby(k)[c].nunique().max() == 1 and df.groupby(c)[k].nunique().max() == 1
+                   for k in out):
+            out.append(c)
+    return out
 
 
 def summary_table(df: pd.DataFrame, metric: str, methods: list[str]) -> pd.DataFrame:
@@ -53,9 +61,9 @@ def summary_table(df: pd.DataFrame, metric: str, methods: list[str]) -> pd.DataF
 
 
 def significant_differences(df: pd.DataFrame, metric: str, method: str) -> list[str]:
-    """Sentences for every pair of groups whose difference in ``metric`` of ``method``
-    is larger than the seed spread (Welch's t-test, p < 0.05), and the count of those
-    that are not."""
+    """Sentences for every pair of groups differing in one axis whose difference in
+    ``metric`` of ``method`` is larger than the seed spread (Welch's t-test, p < 0.05),
+    and the count of those that are not."""
     keys = group_axes(df)
     if not keys:
         return []
@@ -63,6 +71,9 @@ def significant_differences(df: pd.DataFrame, metric: str, method: str) -> list[
               for vals, g in df.groupby(keys, dropna=False)}
     out, same = [], 0
     for (a, xa), (b, xb) in itertools.combinations(groups.items(), 2):
+        ta, tb = (a if isinstance(a, tuple) else (a,)), (b if isinstance(b, tuple) else (b,))
+        if sum(u != v for u, v in zip(ta, tb)) != 1:
+            continue                      # compare what-ifs that change one axis only
         if len(xa) < 2 or len(xb) < 2:
             continue
         if xa.std() == 0 and xb.std() == 0:   # no seed spread at all
