@@ -269,3 +269,23 @@ def test_check_expect_order_and_bounds():
     assert check_expect(s, {"f1_min": {"a": 0.8}}) == []
     assert check_expect(s, {"recall_max": {"b": 0.6}}) == ["recall of b = 0.7000, expected <= 0.6"]
     assert check_expect(s, {"f1_order": ["a", "b"]}) == ["f1_order: F1 a=0.9000 is not above b=0.9500"]
+
+
+def test_streamed_blocks_give_the_same_run(tmp_path):
+    """A run written in blocks of 37 frames scores exactly like one in a single block,
+    and its parquet files hold one row group per block."""
+    import pyarrow.parquet as pq
+
+    scn = from_dict(BASE | {"name": "blocks", "detector": {"methods": ["raw", "mmtunnel"]}})
+    a = run(scn, tmp_path / "a", chunk_frames=37)
+    b = run(scn, tmp_path / "b", chunk_frames=10_000)
+    strip = ("frames_per_s",)
+    for m in ("raw", "mmtunnel"):
+        va = {k: v for k, v in a["methods"][m].items() if k not in strip}
+        vb = {k: v for k, v in b["methods"][m].items() if k not in strip}
+        assert va == vb, m
+    assert pq.ParquetFile(tmp_path / "a" / "points.parquet").num_row_groups == 4   # 120 frames
+    assert pq.ParquetFile(tmp_path / "b" / "points.parquet").num_row_groups == 1
+    pa_, pb_ = (pd.read_parquet(tmp_path / d / "corrections.parquet") for d in ("a", "b"))
+    pd.testing.assert_frame_equal(pa_.sort_values(["method", "point"]).reset_index(drop=True),
+                                  pb_.sort_values(["method", "point"]).reset_index(drop=True))

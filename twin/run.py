@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 import detector
-from radar_model import Radar
+from radar_model import POINT_DTYPE, Radar
 from sumo_networks import build_network, geometry
 from sumo_networks.simulation import Simulation
 
@@ -109,9 +109,16 @@ def region(scn: Scenario, s: np.ndarray, s_radar: float, direction: float):
     return ds, (ds >= lo) & (ds <= hi) & (np.asarray(s) >= 0) & (np.asarray(s) <= scn.tunnel.length_m)
 
 
-def simulate(scn: Scenario, quiet: bool = True):
-    """Run the loop; returns the four tables (truth, points, corrections, detections),
-    per-method processing seconds, stage seconds and SUMO's statistics."""
+#: frames per block written to the parquet files while a run goes (memory stays flat)
+CHUNK_FRAMES = 2000
+
+
+def simulate(scn: Scenario, quiet: bool = True, on_chunk=None, chunk_frames: int = CHUNK_FRAMES):
+    """Run the loop. Every ``chunk_frames`` frames the block's four tables (truth,
+    points - indexed by their row in the whole run -, corrections, detections) go to
+    ``on_chunk`` and are dropped; without ``on_chunk`` they are kept and returned
+    whole. Returns (truth, points, corrections, detections, busy, stage, sumo_stats),
+    the tables None when streamed."""
     net = build_network(scn.tunnel)
     radar = Radar(scn.tunnel, scn.radar_spec, scn.radar_pose, seed=scn.radar_seed)
     params = detector_params(scn.tunnel, scn.radar_pose, scn.algorithm, scn.calibration)
@@ -119,10 +126,28 @@ def simulate(scn: Scenario, quiet: bool = True):
     for p in scn.plugins:
         methods[plugin_name(p)] = PluginAdapter(p, params)
     s_radar, direction = radar_road(scn)
-    truth_rows, point_rows, corr_rows, det_rows = [], [], {m: [] for m in methods}, {m: [] for m in methods}
     busy = {m: 0.0 for m in methods}
     stage = {"sumo": 0.0, "radar": 0.0, "detectors": 0.0}
+    kept: list[tuple] = []
+    rows = {"truth": [], "points": [], "corr": {m: [] for m in methods},
+            "det": {m: [] for m in methods}, "first_point": 0}
     n_points = 0
+
+    def flush():
+        if not rows["truth"]:
+            return
+        block = (_truth_table(rows["truth"]), _points_table(rows["points"], rows["first_point"]),
+                 pd.concat([_corr_table(m, r) for m, r in rows["corr"].items()], ignore_index=True),
+                 pd.concat([_det_table(scn, m, r, s_radar, direction)
+                            for m, r in rows["det"].items()], ignore_index=True))
+        if on_chunk is None:
+            kept.append(block)
+        else:
+            on_chunk(*block)
+        rows["truth"], rows["points"], rows["first_point"] = [], [], n_points
+        rows["corr"] = {m: [] for m in methods}
+        rows["det"] = {m: [] for m in methods}
+
     bar = Progress(scn.frames, scn.name, quiet)
     with Simulation(net, scn.demand, seed=scn.seed, duration_s=scn.duration_s) as sim:
         for k in range(scn.frames):
@@ -133,37 +158,49 @@ def simulate(scn: Scenario, quiet: bool = True):
             fr = radar.frame(st, t)
             t2 = time.perf_counter()
             p = fr.points
-            ghost_ids, ghost_n = np.unique(p["vehicle_id"][p["order"] >= 2], return_counts=True)
-            pos = np.searchsorted(ghost_ids, st["id"])
-            pos = np.clip(pos, 0, max(len(ghost_ids) - 1, 0))
-            ghost_pts = np.where((len(ghost_ids) > 0) & (ghost_ids[pos] == st["id"])
-                                 if len(ghost_ids) else np.zeros(len(st), bool),
-                                 ghost_n[pos] if len(ghost_ids) else 0, 0)
-            truth_rows.append(_truth_frame(scn, k, t, st, fr, ghost_pts))
-            point_rows.append((k, t, p))
+            rows["truth"].append(_truth_frame(scn, k, t, st, fr, _ghost_points(st, p)))
+            rows["points"].append((k, t, p))
             pts = np.column_stack([p["x"], p["y"], p["v_d"]])
             for m, det in methods.items():
                 a = time.perf_counter()
                 res = det.process(pts, t)
                 busy[m] += time.perf_counter() - a
-                corr_rows[m].append((k, n_points, res.is_ghost, res.corrected))
+                rows["corr"][m].append((k, n_points, res.is_ghost, res.corrected))
                 if len(res.tracks):
-                    det_rows[m].append((k, t, res.tracks))
+                    rows["det"][m].append((k, t, res.tracks))
             n_points += len(p)
             stage["sumo"] += t1 - t0
             stage["radar"] += t2 - t1
             stage["detectors"] += time.perf_counter() - t2
             bar.update(k + 1)
+            if (k + 1) % chunk_frames == 0:
+                flush()
+        flush()
         sumo_stats = sim.stats()
     bar.close()
-    truth = pd.DataFrame({c: np.concatenate([r[c] for r in truth_rows]) for c in truth_rows[0]}) \
-        if truth_rows else pd.DataFrame()
-    points = _points_table(point_rows)
-    corrections = pd.concat([_corr_table(m, rows) for m, rows in corr_rows.items()],
-                            ignore_index=True)
-    detections = pd.concat([_det_table(scn, m, rows, s_radar, direction)
-                            for m, rows in det_rows.items()], ignore_index=True)
+    if on_chunk is not None:
+        return None, None, None, None, busy, stage, sumo_stats
+    tables = [pd.concat([b[i] for b in kept]) if kept else pd.DataFrame() for i in range(4)]
+    truth, points, corrections, detections = tables
+    truth = truth.reset_index(drop=True)
+    corrections = corrections.reset_index(drop=True)
+    detections = detections.reset_index(drop=True)
     return truth, points, corrections, detections, busy, stage, sumo_stats
+
+
+def _ghost_points(st: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Per vehicle of st, how many reported points of order >= 2 it made."""
+    if len(st) == 0:
+        return np.zeros(0, int)
+    ids, n = np.unique(p["vehicle_id"][p["order"] >= 2], return_counts=True)
+    if len(ids) == 0:
+        return np.zeros(len(st), int)
+    pos = np.clip(np.searchsorted(ids, st["id"]), 0, len(ids) - 1)
+    return np.where(ids[pos] == st["id"], n[pos], 0)
+
+
+def _truth_table(rows) -> pd.DataFrame:
+    return pd.DataFrame({c: np.concatenate([r[c] for r in rows]) for c in rows[0]})
 
 
 def _truth_frame(scn, k, t, st, fr, ghost_pts) -> dict:
@@ -180,15 +217,15 @@ def _truth_frame(scn, k, t, st, fr, ghost_pts) -> dict:
             "in_region": inr, "ghost_points": ghost_pts}
 
 
-def _points_table(rows) -> pd.DataFrame:
+def _points_table(rows, first: int = 0) -> pd.DataFrame:
+    """Points of a block of frames, indexed by their row in the whole run."""
     cols = ["x", "y", "v_d", "snr_db", "range", "azimuth", "vehicle_id", "order", "type",
             "facet", "sx", "sy", "sz", "qx", "qy", "qz"]
-    if not rows:
-        return pd.DataFrame(columns=["frame", "t", *cols])
-    allp = np.concatenate([r[2] for r in rows])
-    frame = np.concatenate([np.full(len(r[2]), r[0]) for r in rows])
-    t = np.concatenate([np.full(len(r[2]), r[1]) for r in rows])
-    df = pd.DataFrame({"frame": frame, "t": t, **{c: allp[c] for c in cols}})
+    allp = np.concatenate([r[2] for r in rows]) if rows else np.zeros(0, POINT_DTYPE)
+    frame = np.concatenate([np.full(len(r[2]), r[0]) for r in rows]) if rows else np.zeros(0, int)
+    t = np.concatenate([np.full(len(r[2]), r[1]) for r in rows]) if rows else np.zeros(0)
+    df = pd.DataFrame({"frame": frame, "t": t, **{c: allp[c] for c in cols}},
+                      index=pd.RangeIndex(first, first + len(allp)))
     df["vehicle_id"] = df["vehicle_id"].astype(str)
     return df
 
@@ -240,14 +277,22 @@ def _jsonable(x):
 
 
 def summarize(scn: Scenario, truth, points, corrections, detections, busy=None,
-              sumo_stats=None, stage=None) -> dict:
-    """summary.json's content from the four tables (and timings, if measured)."""
+              sumo_stats=None, stage=None, ghost: dict | None = None,
+              n_points: int | None = None) -> dict:
+    """summary.json's content from the tables (and timings, if measured). ``ghost``
+    (per method, summed ghost_counts) replaces points/corrections for long runs."""
     frames = int(truth["frame"].max()) + 1 if len(truth) else scn.frames
+    names = list(dict.fromkeys(
+        list(detections["method"].unique()) + list(ghost or {})
+        + (list(corrections["method"].unique()) if corrections is not None else [])))
     methods = {}
-    for m in detections["method"].unique().tolist() + [
-            m for m in corrections["method"].unique() if m not in set(detections["method"])]:
-        sc = score_method(truth, detections[detections["method"] == m], points,
-                          corrections[corrections["method"] == m])
+    for m in names:
+        if ghost is not None:
+            sc = score_method(truth, detections[detections["method"] == m],
+                              ghost=ghost.get(m))
+        else:
+            sc = score_method(truth, detections[detections["method"] == m], points,
+                              corrections[corrections["method"] == m])
         if busy is not None and m in busy:
             sc["frames_per_s"] = frames / busy[m] if busy[m] > 0 else math.nan
         methods[m] = sc
@@ -259,7 +304,7 @@ def summarize(scn: Scenario, truth, points, corrections, detections, busy=None,
         "tunnel": scn.tunnel.to_dict() | {"x_end": scn.tunnel.x_end},
         "radar_pose": {"x": pose.x, "y": pose.y, "z": pose.z, "yaw": pose.yaw},
         "radar_spec": scn.radar_spec.to_dict(),
-        "points": int(len(points)),
+        "points": int(n_points if n_points is not None else len(points)),
         "truth_vehicle_frames_in_region": int(truth["in_region"].sum()) if len(truth) else 0,
         "occluded_vehicle_frames_in_region": int((truth["in_region"] & truth["occluded"]).sum())
         if len(truth) else 0,
@@ -294,14 +339,77 @@ def write_run(out_dir: Path, tables: dict[str, pd.DataFrame], summary: dict) -> 
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def run(scn: Scenario, out_dir: str | Path | None = None, quiet: bool = True) -> dict:
-    """Simulate, score and (with out_dir) write the run directory. Returns the summary."""
-    truth, points, corrections, detections, busy, stage, stats = simulate(scn, quiet)
-    summary = summarize(scn, truth, points, corrections, detections, busy, stats, stage)
-    if out_dir is not None:
-        write_run(Path(out_dir), {"truth": truth, "points": points, "corrections": corrections,
-                                  "detections": detections}, summary)
-    return summary
+
+
+TABLES = ("truth", "points", "corrections", "detections")
+
+
+class _BlockWriter:
+    """The four parquet files of a run, one row group per block of frames."""
+
+    def __init__(self, folder: Path):
+        self.folder, self.writers, self.schemas = folder, {}, {}
+
+    def write(self, name: str, df: pd.DataFrame) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.Table.from_pandas(df, preserve_index=False)
+        if name not in self.writers:
+            self.schemas[name] = table.schema
+            self.writers[name] = pq.ParquetWriter(self.folder / f"{name}.parquet", table.schema)
+        self.writers[name].write_table(table.cast(self.schemas[name]))
+
+    def close(self) -> None:
+        for w in self.writers.values():
+            w.close()
+        self.writers = {}
+
+
+def run(scn: Scenario, out_dir: str | Path | None = None, quiet: bool = True,
+        chunk_frames: int = CHUNK_FRAMES) -> dict:
+    """Simulate, score and (with out_dir) write the run directory. Returns the summary.
+
+    The tables are streamed to parquet block by block (``chunk_frames`` frames), so a
+    one-hour run keeps only one block of points in memory; truth and detections are
+    read back for scoring, ghost_in_box is summed block by block. Everything is
+    written into a temporary folder and renamed into place, summary.json last."""
+    from .scoring import add_ghost_counts, ghost_counts
+
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".writing-", dir=out))
+    writer = _BlockWriter(tmp)
+    ghost: dict[str, dict] = {}
+    count = {"points": 0}
+
+    def on_chunk(truth, points, corrections, detections):
+        for name, df in zip(TABLES, (truth, points, corrections, detections)):
+            writer.write(name, df)
+        count["points"] += len(points)
+        for m, c in corrections.groupby("method"):
+            ghost[m] = add_ghost_counts(ghost.get(m), ghost_counts(truth, points, c))
+
+    try:
+        _, _, _, _, busy, stage, stats = simulate(scn, quiet, on_chunk, chunk_frames)
+        writer.close()
+        truth = pd.read_parquet(tmp / "truth.parquet")
+        detections = pd.read_parquet(tmp / "detections.parquet")
+        summary = summarize(scn, truth, None, None, detections, busy, stats, stage,
+                            ghost={m: ghost.get(m) for m in busy}, n_points=count["points"])
+        if out is not None:
+            (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False))
+            stale = out / "summary.json"
+            if stale.exists():
+                stale.unlink()       # the folder is incomplete until the new one lands
+            for name in TABLES:
+                os.replace(tmp / f"{name}.parquet", out / f"{name}.parquet")
+            os.replace(tmp / "summary.json", out / "summary.json")
+        return summary
+    finally:
+        writer.close()
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def load_run(run_dir: str | Path):

@@ -106,9 +106,11 @@ def match(truth: pd.DataFrame, dets: pd.DataFrame, strict: bool = False):
 
 
 def score_method(truth: pd.DataFrame, dets: pd.DataFrame, points: pd.DataFrame | None = None,
-                 corrections: pd.DataFrame | None = None, strict: bool = False) -> dict:
+                 corrections: pd.DataFrame | None = None, strict: bool = False,
+                 ghost: dict | None = None) -> dict:
     """All figures of one method. ``truth`` and ``dets`` as in truth.parquet and
-    detections.parquet (one method); ``points``/``corrections`` for ghost_in_box."""
+    detections.parquet (one method); ``points``/``corrections`` for ghost_in_box, or
+    ``ghost``, the ghost_counts already summed over the run's blocks."""
     tr, de = match(truth, dets, strict)
     tp = int(tr["tp"].sum())
     fn = int(len(tr) - tp)
@@ -151,7 +153,9 @@ def score_method(truth: pd.DataFrame, dets: pd.DataFrame, points: pd.DataFrame |
                                    prev["fn"] + int(sel_t.sum()) - tpi)
     out["spatial_lag_m"], out["vehicles_detected"], out["vehicles_in_region"] = _lag(tr)
     out.update(_tracking_metrics(tr, de))
-    if points is not None and corrections is not None:
+    if ghost is not None:
+        out.update(ghost_figures(ghost))
+    elif points is not None and corrections is not None:
         out.update(ghost_in_box(truth, points, corrections))
     return out
 
@@ -206,17 +210,17 @@ def _tracking_metrics(tr: pd.DataFrame, de: pd.DataFrame) -> dict:
             "fragmentations": int(s["num_fragmentations"].iloc[0])}
 
 
-def ghost_in_box(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.DataFrame) -> dict:
-    """Ghost-correction accuracy: of the points the method labels ghosts and that come
-    from a vehicle, the share whose corrected position lies inside that vehicle's box
-    grown by BOX_MARGIN_M (uncorrected ghosts count as outside), overall and by class."""
+def ghost_counts(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.DataFrame) -> dict:
+    """Counts behind ghost_in_box for one block of frames (points indexed by their row
+    in points.parquet): ghost points from vehicles, how many were corrected, how many
+    landed within BOX_MARGIN_M of their vehicle's box, per class. Blocks add up."""
     c = corrections[corrections["is_ghost"]]
     p = points.loc[c["point"].to_numpy()]
     from_vehicle = (p["vehicle_id"] != "").to_numpy()
     c, p = c[from_vehicle], p[from_vehicle]
+    out = {"n": int(len(c)), "corrected": 0, "inside": 0, "by_class": {}}
     if len(c) == 0:
-        return {"ghost_points": 0, "ghost_in_box": math.nan, "ghost_corrected": math.nan,
-                "ghost_in_box_by_class": {}}
+        return out
     key = pd.MultiIndex.from_arrays([p["frame"].to_numpy(), p["vehicle_id"].to_numpy()])
     tv = truth.set_index(["frame", "vehicle_id"]).reindex(key)
     ex = c["cx"].to_numpy() - tv["x"].to_numpy()
@@ -227,7 +231,38 @@ def ghost_in_box(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.Data
     inside = ((np.abs(u) <= tv["length"].to_numpy() / 2 + BOX_MARGIN_M)
               & (np.abs(v) <= tv["width"].to_numpy() / 2 + BOX_MARGIN_M))
     inside &= np.isfinite(ex)
-    cls = tv["vclass"].to_numpy()
-    return {"ghost_points": int(len(c)), "ghost_in_box": float(inside.mean()),
-            "ghost_corrected": float(np.isfinite(c["cx"].to_numpy()).mean()),
-            "ghost_in_box_by_class": {k: float(inside[cls == k].mean()) for k in np.unique(cls)}}
+    cls = tv["vclass"].to_numpy().astype(str)
+    out["corrected"] = int(np.isfinite(c["cx"].to_numpy()).sum())
+    out["inside"] = int(inside.sum())
+    for k in np.unique(cls):
+        out["by_class"][str(k)] = [int((cls == k).sum()), int(inside[cls == k].sum())]
+    return out
+
+
+def add_ghost_counts(a: dict | None, b: dict) -> dict:
+    """Sum of two ghost_counts blocks."""
+    if a is None:
+        return b
+    by = {k: list(v) for k, v in a["by_class"].items()}
+    for k, (n, i) in b["by_class"].items():
+        old = by.get(k, [0, 0])
+        by[k] = [old[0] + n, old[1] + i]
+    return {"n": a["n"] + b["n"], "corrected": a["corrected"] + b["corrected"],
+            "inside": a["inside"] + b["inside"], "by_class": by}
+
+
+def ghost_figures(counts: dict | None) -> dict:
+    """ghost_in_box (share of ghost points from vehicles corrected to within
+    BOX_MARGIN_M of their vehicle's box; uncorrected ones count as outside),
+    ghost_corrected and the per-class shares, from ghost_counts."""
+    if not counts or counts["n"] == 0:
+        return {"ghost_points": 0, "ghost_in_box": math.nan, "ghost_corrected": math.nan,
+                "ghost_in_box_by_class": {}}
+    return {"ghost_points": counts["n"], "ghost_in_box": counts["inside"] / counts["n"],
+            "ghost_corrected": counts["corrected"] / counts["n"],
+            "ghost_in_box_by_class": {k: i / n for k, (n, i) in counts["by_class"].items() if n}}
+
+
+def ghost_in_box(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.DataFrame) -> dict:
+    """Ghost-correction accuracy of one method over whole tables (see ghost_figures)."""
+    return ghost_figures(ghost_counts(truth, points, corrections))
