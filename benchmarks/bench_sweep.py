@@ -40,13 +40,15 @@ def throughput(workers: int) -> dict:
 
 
 def long_run_memory(duration_s: float = 3600.0) -> dict:
+    """A one-hour run (36,000 frames) of the placement study's mixed traffic with three
+    methods, in its own process; its peak resident memory."""
     code = f'''
 import resource, time
 from dataclasses import replace
 from twin.scenario import load
 from twin.run import run
-scn = replace(load("{ROOT / 'scenarios' / 'public-dense.toml'}"), duration_s={duration_s},
-              methods=("mmtunnel",))
+scn = replace(load("{ROOT / 'studies' / 'base-traffic.toml'}"), duration_s={duration_s},
+              methods=("raw", "ghost_removal", "mmtunnel"))
 t0 = time.perf_counter()
 s = run(scn)
 print(s["frames"], time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
@@ -54,7 +56,7 @@ print(s["frames"], time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     frames, secs, rss_kb = out.stdout.split()[-3:]
     return {"benchmark": "long_run", "frames": int(frames), "seconds": round(float(secs), 1),
-            "peak_rss_mb": round(int(rss_kb) / 1024), "streaming": False}
+            "peak_rss_mb": round(int(rss_kb) / 1024), "streamed_block_frames": 2000}
 
 
 if __name__ == "__main__":

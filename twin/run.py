@@ -328,15 +328,21 @@ def write_run(out_dir: Path, tables: dict[str, pd.DataFrame], summary: dict) -> 
     try:
         for name, df in tables.items():
             df.to_parquet(tmp / f"{name}.parquet", index=False)
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False))
-        stale = out / "summary.json"
-        if stale.exists():
-            stale.unlink()           # the folder is incomplete until the new one lands
-        for name in tables:
-            os.replace(tmp / f"{name}.parquet", out / f"{name}.parquet")
-        os.replace(tmp / "summary.json", out / "summary.json")
+        _land(tmp, out, list(tables), summary)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _land(tmp: Path, out: Path, names, summary: dict) -> None:
+    """Move the finished tables from ``tmp`` into ``out``, summary.json last (a folder
+    with a summary.json is complete; the old one goes first)."""
+    (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False))
+    stale = out / "summary.json"
+    if stale.exists():
+        stale.unlink()
+    for name in names:
+        os.replace(tmp / f"{name}.parquet", out / f"{name}.parquet")
+    os.replace(tmp / "summary.json", out / "summary.json")
 
 
 
@@ -399,13 +405,7 @@ def run(scn: Scenario, out_dir: str | Path | None = None, quiet: bool = True,
         summary = summarize(scn, truth, None, None, detections, busy, stats, stage,
                             ghost={m: ghost.get(m) for m in busy}, n_points=count["points"])
         if out is not None:
-            (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False))
-            stale = out / "summary.json"
-            if stale.exists():
-                stale.unlink()       # the folder is incomplete until the new one lands
-            for name in TABLES:
-                os.replace(tmp / f"{name}.parquet", out / f"{name}.parquet")
-            os.replace(tmp / "summary.json", out / "summary.json")
+            _land(tmp, out, TABLES, summary)
         return summary
     finally:
         writer.close()
