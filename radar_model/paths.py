@@ -84,17 +84,23 @@ def specular_points(radar: np.ndarray, points: np.ndarray, facets: Facets,
     pz_col = points[:, 2][:, None]
     rows = np.arange(P)
 
-    def section(sg):
+    wr0 = -(vn0 * en + vz0 * ez)               # (N,) parts of w that do not depend on R, P
+    dz_e = (pz_col - rz) * ez                   # (P, N)
+
+    def section(sg, w_only: bool = False):
         """Dense (P, N): plane distances, t, chord coordinate w and along-segment
         coordinate u of Q, each point seen in the frame of its segment sg[p]."""
-        rn, ra = rn_all[sg][:, None], ra_all[sg][:, None]
-        pn, pa = pn_all[rows, sg][:, None], pa_all[rows, sg][:, None]
+        rn = rn_all[sg][:, None]
+        pn = pn_all[rows, sg][:, None]
         h_r = nu_n * rn + (nu_z * rz - d)
         h_p = nu_n * pn + (nu_z * pz_col - d)
         tt = h_r / (h_r + h_p)
         # Q = R + t (P' - R) in the section; along the chord, w = (R - V).e + t (P - R).e
         # since the image P' - P is along the normal
-        w = ((rn - vn0) * en + (rz - vz0) * ez) + tt * ((pn - rn) * en + (pz_col - rz) * ez)
+        w = (rn * en + (rz * ez + wr0)) + tt * ((pn - rn) * en + dz_e)
+        if w_only:
+            return w
+        ra, pa = ra_all[sg][:, None], pa_all[rows, sg][:, None]
         return h_r, h_p, tt, w, ra + tt * (pa - ra)
 
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -201,7 +207,7 @@ def _search_curved(section, points, radar_station, point_station, edges, seg_len
     wmin = wmax = None
     for k in range(_PREFILTER_FRAMES):
         sg = seg_a + ((seg_b - seg_a) * k) // (_PREFILTER_FRAMES - 1)
-        w = section(sg)[3]
+        w = section(sg, w_only=True)
         wmin = w if wmin is None else np.minimum(wmin, w)
         wmax = w if wmax is None else np.maximum(wmax, w)
     cand = (wmax >= -_PREFILTER_MARGIN_M) & (wmin <= chord + _PREFILTER_MARGIN_M)
