@@ -21,6 +21,7 @@ demo: $(STAMP)
 	$(VENV)/bin/tunnel-twin plot runs/demo --no-gif
 
 test: $(STAMP)
+	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q
 
 bench: $(STAMP)

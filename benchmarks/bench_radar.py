@@ -5,7 +5,6 @@ orders on, default (non-ideal) radar. Prints one JSON object per preset."""
 from __future__ import annotations
 
 import json
-import math
 import time
 
 import numpy as np

@@ -5,7 +5,6 @@ One JSON object per measurement."""
 from __future__ import annotations
 
 import json
-import resource
 import subprocess
 import sys
 import tempfile

@@ -66,7 +66,7 @@ def dbscan(features: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
     first_core = np.full(k, k)
     np.minimum.at(first_core, comp[core_idx], core_idx)
     order = np.argsort(first_core, kind="stable")
-    rank = np.empty(k, int)
+    rank = np.zeros(k, int)
     rank[order] = np.arange(k)
     labels[core_idx] = rank[comp[core_idx]]
     # border points: the earliest cluster among their core neighbours

@@ -55,7 +55,6 @@ def specular_points(radar: np.ndarray, points: np.ndarray, facets: Facets,
         steps (K,) sectors from the branch's best facet (all 0 without ``lobe``).
     """
     P = len(points)
-    n_sec = facets.n_sectors
     n_seg = len(facets.seg_start_s) - 1
     if P == 0:
         return _empty()

@@ -212,9 +212,9 @@ class Simulation:
         out = np.zeros(len(ids), dtype=VEHICLE_STATE_DTYPE)
         if not ids:
             return out
-        xf = np.empty(len(ids))
-        yf = np.empty(len(ids))
-        ang = np.empty(len(ids))
+        xf = np.zeros(len(ids))
+        yf = np.zeros(len(ids))
+        ang = np.zeros(len(ids))
         if self.reader == "getters":
             for i, vid in enumerate(ids):
                 xf[i], yf[i] = v.getPosition(vid)

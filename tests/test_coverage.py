@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 
-import numpy as np
 
 from twin.coverage import DIRECT, GHOST3, NONE, compare_poses, coverage_map, shares
 from twin.scenario import load
