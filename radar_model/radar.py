@@ -82,8 +82,12 @@ class Radar:
     """
 
     def __init__(self, tunnel: TunnelSpec, spec: RadarSpec, pose: RadarPose, seed: int = 0,
-                 facets: Facets | None = None, max_error_m: float = 0.25):
+                 facets: Facets | None = None, max_error_m: float = 0.25,
+                 published_pose: RadarPose | None = None):
         self.tunnel, self.spec, self.pose, self.seed = tunnel, spec, pose, int(seed)
+        #: the pose the radar believes it has (its calibration): measured range and
+        #: azimuth are published in the tunnel frame through it. Default: the true pose.
+        self.published_pose = published_pose or pose
         self.xyz = np.array([pose.x, pose.y, pose.z], dtype=float)
         s, n = geometry.tunnel_to_road(tunnel, pose.x, pose.y)
         self.station = float(s)
@@ -287,9 +291,10 @@ class Radar:
         if len(out) > spec.max_points:
             out = out[np.argsort(-out["snr_db"], kind="stable")[:spec.max_points]]
         # a 2D radar reports horizontal distance r along az (it cannot know elevation)
-        heading = self.pose.yaw + out["azimuth"]
-        out["x"] = self.pose.x + out["range"] * np.cos(heading)
-        out["y"] = self.pose.y + out["range"] * np.sin(heading)
+        cal = self.published_pose
+        heading = cal.yaw + out["azimuth"]
+        out["x"] = cal.x + out["range"] * np.cos(heading)
+        out["y"] = cal.y + out["range"] * np.sin(heading)
         return out
 
     def _merge(self, pts: np.ndarray) -> np.ndarray:

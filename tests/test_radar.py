@@ -476,3 +476,18 @@ def test_glb_and_ply_export(tmp_path, entrance_radar):
     assert trimesh.load(ply).faces.shape[0] > 2 * entrance_radar.facets.count
     with pytest.raises(ValueError, match=r"\.glb or \.ply"):
         export_frame(tmp_path / "frame.obj", entrance_radar, v, fr)
+
+
+def test_radar_calibration_error_rotates_the_published_points():
+    pose = placement_pose(STRAIGHT, "entrance")
+    off = RadarPose(pose.x, pose.y + 0.2, pose.z, pose.yaw + 0.01)
+    v = states(vehicle("c", "car", STRAIGHT, 200.0, -2.0))
+    true = Radar(STRAIGHT, IDEAL, pose).frame(v, 0.0).points
+    cal = Radar(STRAIGHT, IDEAL, pose, published_pose=off).frame(v, 0.0).points
+    np.testing.assert_array_equal(cal["range"], true["range"])      # the physics is the same
+    np.testing.assert_array_equal(cal["azimuth"], true["azimuth"])
+    # published through the believed pose: rotated by 0.01 rad about it, shifted 0.2 m
+    ang = np.arctan2(cal["y"] - off.y, cal["x"] - off.x)
+    np.testing.assert_allclose(ang, np.arctan2(true["y"], true["x"]) + 0.01, atol=1e-12)
+    lateral = cal["y"] - true["y"]
+    assert lateral.mean() == pytest.approx(0.2 + 200.0 * 0.01, abs=0.05)

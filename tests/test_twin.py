@@ -288,3 +288,17 @@ def test_streamed_blocks_give_the_same_run(tmp_path):
     pa_, pb_ = (pd.read_parquet(tmp_path / d / "corrections.parquet") for d in ("a", "b"))
     pd.testing.assert_frame_equal(pa_.sort_values(["method", "point"]).reset_index(drop=True),
                                   pb_.sort_values(["method", "point"]).reset_index(drop=True))
+
+
+def test_radar_calibration_error_in_a_scenario(tmp_path):
+    scn = from_dict(BASE | {"radar": {"placement": "entrance", "calibration": {"yaw": 0.02}}})
+    assert scn.published_pose.yaw == pytest.approx(scn.radar_pose.yaw + 0.02)
+    with pytest.raises(ScenarioError, match=r"\[radar\.calibration\] unknown key 'yw'"):
+        from_dict(BASE | {"radar": {"placement": "entrance", "calibration": {"yw": 0.1}}})
+    good = run(from_dict(BASE | {"detector": {"methods": ["ghost_removal"]}}))
+    bad = run(scn.__class__(**{**scn.__dict__, "methods": ("ghost_removal",)}))
+    g, b = good["methods"]["ghost_removal"]["by_range"], bad["methods"]["ghost_removal"]["by_range"]
+    # 0.02 rad moves points 0.02 r sideways: under the 1.5 m bound before 75 m, 4-5 m at
+    # 200-250 m
+    assert b["50-100"]["tp"] >= 0.9 * g["50-100"]["tp"]
+    assert g["200-250"]["tp"] > 20 and b["200-250"]["tp"] == 0

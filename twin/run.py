@@ -120,8 +120,10 @@ def simulate(scn: Scenario, quiet: bool = True, on_chunk=None, chunk_frames: int
     whole. Returns (truth, points, corrections, detections, busy, stage, sumo_stats),
     the tables None when streamed."""
     net = build_network(scn.tunnel)
-    radar = Radar(scn.tunnel, scn.radar_spec, scn.radar_pose, seed=scn.radar_seed)
-    params = detector_params(scn.tunnel, scn.radar_pose, scn.algorithm, scn.calibration)
+    radar = Radar(scn.tunnel, scn.radar_spec, scn.radar_pose, seed=scn.radar_seed,
+                  published_pose=scn.published_pose)
+    # the detector believes the pose the radar publishes through (plus its own errors)
+    params = detector_params(scn.tunnel, scn.published_pose, scn.algorithm, scn.calibration)
     methods = {m: detector.make(m, params) for m in scn.methods}
     for p in scn.plugins:
         methods[plugin_name(p)] = PluginAdapter(p, params)

@@ -12,6 +12,8 @@
     height_m = 5.1
     ideal = false
     # any RadarSpec field as an override, e.g. snr_ref_db = 38.0
+    [radar.calibration]       # the radar's own calibration error: x, y (m), yaw (rad)
+    yaw = 0.0
 
     [[traffic.vehicle]]       # scripted: vclass, depart_s, lane, speed_mps,
     vclass = "car"            #   leader (index), gap_m, depart_pos_m
@@ -58,7 +60,9 @@ from sumo_networks import (Demand, Flow, Incident, LaneClosure, ScriptedVehicle,
 
 TOP_KEYS = ("name", "seed", "duration_s", "description", "tunnel", "radar", "traffic",
             "detector", "expect")
-RADAR_KEYS = ("placement", "height_m", "ideal", "x", "y", "z", "yaw", "wall_offset_m", "seed")
+RADAR_KEYS = ("placement", "height_m", "ideal", "x", "y", "z", "yaw", "wall_offset_m", "seed",
+              "calibration")
+CALIBRATION_KEYS = ("x", "y", "yaw")
 TRAFFIC_KEYS = ("vehicle", "flow", "event")
 DETECTOR_KEYS = ("methods", "plugins", "algorithm", "calibration")
 EVENT_KINDS = {"speed_limit": SpeedLimit, "lane_closure": LaneClosure,
@@ -91,6 +95,7 @@ class Scenario:
     tunnel: TunnelSpec
     radar_spec: RadarSpec
     radar_pose: RadarPose
+    published_pose: RadarPose
     placement: str
     demand: Demand
     methods: tuple[str, ...]
@@ -168,6 +173,12 @@ def _build(data: dict, source: str) -> Scenario:
                                 f"{', '.join(PLACEMENTS)} or an explicit x, y, z, yaw")
         pose = placement_pose(tunnel, placement, float(rtab.get("height_m", 5.1)),
                               rtab.get("wall_offset_m"))
+    # the radar's own calibration error: it publishes its points through a pose off
+    # the true one by these amounts (m, m, rad); the detector believes that pose too
+    rcal = dict(rtab.get("calibration", {}))
+    _unknown(rcal, CALIBRATION_KEYS, "radar.calibration", source)
+    published = RadarPose(pose.x + float(rcal.get("x", 0.0)), pose.y + float(rcal.get("y", 0.0)),
+                          pose.z, pose.yaw + float(rcal.get("yaw", 0.0)))
     # traffic
     traffic = data.get("traffic", {})
     _unknown(traffic, TRAFFIC_KEYS, "traffic", source)
@@ -224,7 +235,8 @@ def _build(data: dict, source: str) -> Scenario:
             raise ScenarioError(f"{source}: [expect] {k} names method(s) {bad} not run by "
                                 f"this scenario (methods: {sorted(names)})")
     return Scenario(name=name, seed=seed, duration_s=float(duration), tunnel=tunnel,
-                    radar_spec=radar_spec, radar_pose=pose, placement=placement, demand=demand,
+                    radar_spec=radar_spec, radar_pose=pose, published_pose=published,
+                    placement=placement, demand=demand,
                     methods=methods, plugins=plugins, algorithm=algorithm,
                     calibration=calibration, expect=expect,
                     radar_seed=int(rtab.get("seed", seed)), source=source, raw=data)
