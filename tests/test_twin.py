@@ -302,3 +302,16 @@ def test_radar_calibration_error_in_a_scenario(tmp_path):
     # 200-250 m
     assert b["50-100"]["tp"] >= 0.9 * g["50-100"]["tp"]
     assert g["200-250"]["tp"] > 20 and b["200-250"]["tp"] == 0
+
+
+def test_the_readme_scenario_example_is_valid():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = re.search(r"### Writing a scenario\s+```toml\n(.*?)```", text, re.S).group(1)
+    block = "\n".join(ln for ln in block.splitlines() if not ln.startswith("plugins"))
+    import tomllib
+
+    scn = from_dict(tomllib.loads(block), source="README.md")
+    assert scn.name == "occlusion-straight-entrance" and len(scn.demand.vehicles) == 2
