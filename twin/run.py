@@ -280,10 +280,12 @@ def _jsonable(x):
 
 def summarize(scn: Scenario, truth, points, corrections, detections, busy=None,
               sumo_stats=None, stage=None, ghost: dict | None = None,
-              n_points: int | None = None) -> dict:
+              n_points: int | None = None, frames: int | None = None) -> dict:
     """summary.json's content from the tables (and timings, if measured). ``ghost``
-    (per method, summed ghost_counts) replaces points/corrections for long runs."""
-    frames = int(truth["frame"].max()) + 1 if len(truth) else scn.frames
+    (per method, summed ghost_counts) replaces points/corrections for long runs;
+    truth and detections may then hold only their in-region rows."""
+    if frames is None:
+        frames = int(truth["frame"].max()) + 1 if len(truth) else scn.frames
     names = list(dict.fromkeys(
         list(detections["method"].unique()) + list(ghost or {})
         + (list(corrections["method"].unique()) if corrections is not None else [])))
@@ -402,10 +404,14 @@ def run(scn: Scenario, out_dir: str | Path | None = None, quiet: bool = True,
     try:
         _, _, _, _, busy, stage, stats = simulate(scn, quiet, on_chunk, chunk_frames)
         writer.close()
-        truth = pd.read_parquet(tmp / "truth.parquet")
-        detections = pd.read_parquet(tmp / "detections.parquet")
+        # scoring needs only the rows in the sensing region (ghost_in_box was summed
+        # block by block): read back those, not the whole hour
+        inr = [("in_region", "==", True)]
+        truth = pd.read_parquet(tmp / "truth.parquet", filters=inr)
+        detections = pd.read_parquet(tmp / "detections.parquet", filters=inr)
         summary = summarize(scn, truth, None, None, detections, busy, stats, stage,
-                            ghost={m: ghost.get(m) for m in busy}, n_points=count["points"])
+                            ghost={m: ghost.get(m) for m in busy}, n_points=count["points"],
+                            frames=scn.frames)
         if out is not None:
             _land(tmp, out, TABLES, summary)
         return summary
