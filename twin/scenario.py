@@ -112,16 +112,22 @@ class Scenario:
         return int(round(self.duration_s * self.radar_spec.frame_rate_hz))
 
 
-def load(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
+def read_toml(path: str | Path, what: str = "scenario", error=None) -> dict:
+    """A TOML file as a dict; ``error`` (ScenarioError by default) naming the file
+    when it is missing or not TOML."""
+    error = error or ScenarioError
     path = Path(path)
     if not path.exists():
-        raise ScenarioError(f"scenario file not found: {path}")
+        raise error(f"{what} file not found: {path}")
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    return from_dict(data, source=str(path))
+        raise error(f"{path}: not valid TOML: {exc}") from None
+
+
+def load(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    return from_dict(read_toml(path), source=str(path))
 
 
 def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:

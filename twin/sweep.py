@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .scenario import ScenarioError, from_dict
+from .scenario import ScenarioError, from_dict, read_toml
 
 SWEEP_FORMAT_VERSION = 1
 METRICS = ("precision", "recall", "f1", "occluded_recall", "occluded_recall_reachable",
@@ -83,13 +83,9 @@ def set_key(d: dict, key: str, value) -> None:
 
 
 def load_sweep(path: str | Path) -> dict:
+    """Read a sweep file (not yet expanded: see :func:`expand`)."""
     path = Path(path)
-    if not path.exists():
-        raise SweepError(f"sweep file not found: {path}")
-    try:
-        spec = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: not valid TOML: {exc}") from None
+    spec = read_toml(path, "sweep", SweepError)
     spec["_dir"] = str(path.parent.resolve())
     spec["_source"] = str(path)
     return spec
