@@ -160,7 +160,8 @@ def simulate(scn: Scenario, quiet: bool = True, on_chunk=None, chunk_frames: int
             fr = radar.frame(st, t)
             t2 = time.perf_counter()
             p = fr.points
-            rows["truth"].append(_truth_frame(scn, k, t, st, fr, _ghost_points(st, p)))
+            rows["truth"].append(_truth_frame(scn, k, t, st, fr, _ghost_points(st, p),
+                                              s_radar, direction))
             rows["points"].append((k, t, p))
             pts = np.column_stack([p["x"], p["y"], p["v_d"]])
             for m, det in methods.items():
@@ -205,8 +206,7 @@ def _truth_table(rows) -> pd.DataFrame:
     return pd.DataFrame({c: np.concatenate([r[c] for r in rows]) for c in rows[0]})
 
 
-def _truth_frame(scn, k, t, st, fr, ghost_pts) -> dict:
-    s_radar, direction = radar_road(scn)
+def _truth_frame(scn, k, t, st, fr, ghost_pts, s_radar, direction) -> dict:
     ds, inr = region(scn, st["s"], s_radar, direction)
     _, _, rh = geometry.centerline_at_s(scn.tunnel, st["s"])
     n = len(st)

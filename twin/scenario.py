@@ -105,7 +105,6 @@ class Scenario:
     expect: dict = field(default_factory=dict)
     radar_seed: int = 0
     source: str = "<dict>"
-    raw: dict = field(default_factory=dict)
 
     @property
     def frames(self) -> int:
@@ -245,7 +244,7 @@ def _build(data: dict, source: str) -> Scenario:
                     placement=placement, demand=demand,
                     methods=methods, plugins=plugins, algorithm=algorithm,
                     calibration=calibration, expect=expect,
-                    radar_seed=int(rtab.get("seed", seed)), source=source, raw=data)
+                    radar_seed=int(rtab.get("seed", seed)), source=source)
 
 
 def _entry(cls, table: dict, where: str, source: str):
