@@ -58,9 +58,17 @@ def test_lateral_and_longitudinal_thresholds():
 
 def test_long_vehicle_counts_along_its_body():
     truck = [0, "t", "box_truck", 100.0, -2.0, 0.0, 0.0, 100.0, 12.0, 2.55, False, True, 0]
-    truth, dets = frame_tables([truck], [[0, 1, 94.2, -2.0, 94.2, True]])   # its rear face
+    # its rear face at 94.0, seen 0.3 m long by range noise: still a TP
+    truth, dets = frame_tables([truck], [[0, 1, 93.7, -2.0, 93.7, True]])
     assert score_method(truth, dets)["tp"] == 1
     assert score_method(truth, dets, strict=True)["tp"] == 0           # the paper's 5 m alone
+    # one range cell (2 m) past its end counts, more does not
+    for x, tp in ((92.1, 1), (91.9, 0), (107.9, 1), (108.1, 0)):
+        truth, dets = frame_tables([truck], [[0, 1, x, -2.0, x, True]])
+        assert score_method(truth, dets)["tp"] == tp, x
+    # a car keeps the paper's 5 m from its centre
+    truth, dets = frame_tables([car(0, "c", 100.0, -2.0)], [[0, 1, 94.9, -2.0, 94.9, True]])
+    assert score_method(truth, dets)["tp"] == 0
 
 
 def test_detections_outside_the_region_are_ignored():
@@ -126,7 +134,7 @@ def test_end_to_end_summary_agrees_with_the_parquet_files(e2e_run):
             df = d[d["frame"] == f]
             ex = df["x"].to_numpy()[None, :] - tf["x"].to_numpy()[:, None]
             ey = df["y"].to_numpy()[None, :] - tf["y"].to_numpy()[:, None]
-            ok = (np.abs(ey) <= 1.5) & (np.abs(ex) <= np.maximum(5.0, tf["length"].to_numpy()[:, None] / 2))
+            ok = (np.abs(ey) <= 1.5) & (np.abs(ex) <= np.maximum(5.0, tf["length"].to_numpy()[:, None] / 2 + 2.0))
             r, c = linear_sum_assignment(np.hypot(ex, ey) + np.where(ok, 0, 1e6))
             hits = int(ok[r, c].sum())
             tp += hits

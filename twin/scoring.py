@@ -15,10 +15,14 @@ Rules (mmTunnel Section 3.1, DESIGN.md):
 
 The paper chose 5 m "to account for the size of large trucks, which can exceed
 10 m": a detection anywhere on a ~10 m truck counts. A radar sees a long vehicle
-at its near end, 6 m (12 m box truck) to 8 m (tractor-trailer) from its centre,
-so the centre rule alone could never count one. The longitudinal bound is
-therefore max(5 m, length / 2) - the paper's 5 m for every vehicle up to 10 m,
-the vehicle's own extent beyond (``strict=True`` keeps 5 m for all).
+at its near end, 6 m (12 m box truck) to 8.25 m (tractor-trailer) from its centre,
+so the centre rule alone could never count one. Nor can a bound of exactly L/2:
+the near-end detection then sits *on* the bound and range noise decides it (the
+twin measured a box truck's detections at -5.99 m median from its centre, a TP in
+55 % of frames for a perfect detector). The longitudinal bound is therefore
+max(5 m, L/2 + 2 m): the paper's 5 m for every vehicle up to 6 m, and for longer
+ones anywhere on the body plus one range cell (the 2 m range resolution of the
+paper's radar) past either end (``strict=True`` keeps 5 m for all).
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ from scipy.optimize import linear_sum_assignment
 
 LAT_MAX_M = 1.5
 LON_MAX_M = 5.0
+#: past the end of a long vehicle, m: one range cell of the paper's radar (ASN850).
+LON_END_MARGIN_M = 2.0
 RANGE_BINS_M = (50, 100, 150, 200, 250, 300, 350)
 #: ghost_in_box counts a corrected point within this of the box: scattering centres
 #: sit on the faces (2 cm out), and range noise is 0.25 m (1 sigma).
@@ -47,9 +53,11 @@ def prf(tp: int, fp: int, fn: int) -> dict:
 
 
 def lon_limit(length, strict: bool = False):
-    """Longitudinal TP bound per truth vehicle, m: max(5, length / 2) (5 if strict)."""
+    """Longitudinal TP bound per truth vehicle, m: max(5, length / 2 + 2) (5 if strict)."""
     length = np.asarray(length, dtype=float)
-    return np.full(length.shape, LON_MAX_M) if strict else np.maximum(LON_MAX_M, length / 2)
+    if strict:
+        return np.full(length.shape, LON_MAX_M)
+    return np.maximum(LON_MAX_M, length / 2 + LON_END_MARGIN_M)
 
 
 def match_frame(tx, ty, th, dx, dy, lon_max=LON_MAX_M):
