@@ -88,14 +88,22 @@ def dbscan(features: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
     return out
 
 
-def cluster_centres(x, y, labels):
-    """Mean position of each cluster: (C, 2) and the cluster ids (C,)."""
+def cluster_centres(x, y, labels, secondary=None):
+    """Mean position of each cluster: (C, 2) and the cluster ids (C,).
+
+    ``secondary`` (bool per point, optional): points used only by clusters that have
+    no other points (corrected ghosts under ``Algorithm.centre = "direct"``)."""
     ok = labels >= 0
     if not ok.any():
         return np.zeros((0, 2)), np.zeros(0, int)
     lab = labels[ok]
     ids, inv = np.unique(lab, return_inverse=True)
-    cnt = np.bincount(inv)
-    cx = np.bincount(inv, weights=x[ok]) / cnt
-    cy = np.bincount(inv, weights=y[ok]) / cnt
+    w = np.ones(len(lab))
+    if secondary is not None:
+        sec = np.asarray(secondary, bool)[ok]
+        has_primary = np.bincount(inv, weights=~sec, minlength=len(ids)) > 0
+        w = np.where(sec & has_primary[inv], 0.0, 1.0)
+    cnt = np.bincount(inv, weights=w)
+    cx = np.bincount(inv, weights=w * x[ok]) / cnt
+    cy = np.bincount(inv, weights=w * y[ok]) / cnt
     return np.column_stack([cx, cy]), ids

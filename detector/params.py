@@ -130,6 +130,10 @@ class DetectorRadar:
         return _from_dict(cls, table, where)
 
 
+#: Algorithm.centre: how a cluster's position is computed from its points.
+CENTRES = ("mean", "direct")
+
+
 @dataclass(frozen=True)
 class Algorithm:
     """The paper's algorithm parameters (mmTunnel Sections 2.3-2.5 and DESIGN.md).
@@ -146,6 +150,11 @@ class Algorithm:
         weights: (lateral, longitudinal, Doppler) weights of Eq. 18 (1, 0.5, 4).
         d_clu: DBSCAN distance threshold (4); min_samples: DBSCAN core size (1:
             the paper names none; every point then belongs to a cluster).
+        centre: a cluster's position (Section 2.5.2 "cluster centers"): "mean" of
+            all its points (the paper's reading), or "direct": the mean of its
+            direct (uncorrected) points when it has any, of its corrected ghosts
+            otherwise - a corrected ghost is a model estimate metres off where
+            the correction is ill-conditioned, a direct point a measurement.
         gate_m: association gate of the tracker, m; confirm_hits / max_misses: a
             track is output after 3 consecutive matches, dropped after 5 misses.
         output_coasting: output confirmed tracks at their prediction while they coast.
@@ -164,6 +173,7 @@ class Algorithm:
     weights: tuple[float, float, float] = (1.0, 0.5, 4.0)
     d_clu: float = 4.0
     min_samples: int = 1
+    centre: str = "mean"
     gate_m: float = 8.0
     confirm_hits: int = 3
     max_misses: int = 5
@@ -190,6 +200,9 @@ class Algorithm:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"Algorithm.{name} must be an integer >= 1, got {v!r}")
+        if self.centre not in CENTRES:
+            raise ValueError(f"Algorithm.centre must be one of {', '.join(CENTRES)}, got "
+                             f"{self.centre!r}{_hint(str(self.centre), CENTRES)}")
         sm = tuple(float(v) for v in self.sensing_m)
         if len(sm) != 2 or not 0 <= sm[0] < sm[1]:
             raise ValueError("Algorithm.sensing_m must be (near, far) with 0 <= near < far")

@@ -68,6 +68,9 @@ class Detector:
                                a.meas_noise_m, a.output_coasting)
         self._previous = np.zeros((0, 2))
         self._t: float | None = None
+        # Algorithm.centre = "direct": corrected ghosts place a cluster only when it has
+        # no direct point (raw uses its ghosts uncorrected, as measured points)
+        self._direct_first = a.centre == "direct" and method != "raw"
         # the curve model's reflection distance per sector: the lateral offset of the
         # sector chord's midpoint in top view
         m = self.model
@@ -110,7 +113,8 @@ class Detector:
                 _, s_k[moved], n_k[moved] = self.model.locate(use_xy[k[moved], 0],
                                                               use_xy[k[moved], 1])
             labels = dbscan(scaled_features(n_k, s_k, v[k], a.weights), a.d_clu, a.min_samples)
-            centres, _ = cluster_centres(use_xy[k, 0], use_xy[k, 1], labels)
+            centres, _ = cluster_centres(use_xy[k, 0], use_xy[k, 1], labels,
+                                         moved if self._direct_first else None)
         else:
             centres = np.zeros((0, 2))
         tracks = self.tracker.step(centres, t)

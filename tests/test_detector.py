@@ -294,3 +294,41 @@ def test_a_ghost_of_an_occluded_car_is_restored_into_the_lanes():
     res = det.process(np.array([[G[0], G[1], 20.0]]), 0.5)
     assert res.is_ghost[0]
     assert np.hypot(*(res.corrected[0] - T)) < 1.0
+
+
+def test_direct_first_centres_ignore_corrected_ghosts_where_direct_points_exist():
+    from detector.clustering import cluster_centres
+    x = np.array([100.0, 101.0, 100.5, 100.5, 100.5, 200.0, 202.0])
+    y = np.array([-2.0, -2.0, 0.0, 0.0, 0.0, 1.0, 2.0])
+    labels = np.array([0, 0, 0, 0, 0, 1, 1])
+    corrected = np.array([False, False, True, True, True, True, True])
+    mean, _ = cluster_centres(x, y, labels)
+    assert mean[0] == pytest.approx([100.5, -0.8])           # pulled 1.2 m sideways
+    direct, _ = cluster_centres(x, y, labels, corrected)
+    assert direct[0] == pytest.approx([100.5, -2.0])         # its direct points only
+    assert direct[1] == pytest.approx([201.0, 1.5])          # ghosts only: their mean
+    with pytest.raises(ValueError, match=r"Algorithm\.centre must be one of mean, direct"):
+        Algorithm(centre="median")
+
+
+def test_direct_first_changes_only_clusters_that_mix_both_kinds():
+    """Pipeline: a car seen directly plus its (biased) corrected ghost; the default
+    mean moves towards the ghost, "direct" keeps the direct points' place; raw is
+    untouched by the option (it corrects nothing)."""
+    model = build_model(PAPER, ALGO)
+    T, G = _image_ghost(model, 1, -1, 5, 2.0, 30.0, 2.5)      # a scatterer 1 m above H_car
+    frame = np.array([[T[0], T[1], 20.0], [G[0], G[1], 20.0]])
+    out = {}
+    for centre in ("mean", "direct"):
+        for method in ("mmtunnel", "raw"):
+            det = detector.make(method, DetectorParams(tunnel=PAPER,
+                                                       algorithm=Algorithm(centre=centre)))
+            for k in range(4):
+                res = det.process(frame, 0.1 * k)
+            out[centre, method] = res
+    ghost = out["mean", "mmtunnel"].corrected[1]
+    assert np.hypot(*(ghost - T)) > 0.3                        # the height error shows
+    mean_y = out["mean", "mmtunnel"].tracks["y"][0]
+    direct_y = out["direct", "mmtunnel"].tracks["y"][0]
+    assert abs(direct_y - T[1]) < 1e-6 < abs(mean_y - T[1])
+    assert np.array_equal(out["mean", "raw"].tracks["y"], out["direct", "raw"].tracks["y"])

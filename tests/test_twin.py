@@ -15,7 +15,7 @@ from sumo_networks.simulation import Simulation
 from twin import cli
 from twin.run import load_run, run, write_run
 from twin.scenario import ScenarioError, from_dict, load
-from twin.scoring import match_frame, score_method
+from twin.scoring import add_ghost_counts, ghost_counts, ghost_in_box, match_frame, score_method
 from twin.suite import check_expect, run_suite
 
 BASE = {
@@ -105,6 +105,37 @@ def test_occluded_recall_and_breakdowns():
     assert s["by_range"]["100-150"]["tp"] == 3
     assert s["by_count"]["2"]["recall"] == pytest.approx(0.75)
     assert s["spatial_lag_m"] == pytest.approx(0.5)        # a at once (0), b one frame late (1)
+
+
+def test_ghost_in_box_by_class_and_by_elevation_of_the_bounce():
+    # a car (4.5 x 1.8 m) at (100, -2) heading +x; four ghost points of it, one clutter
+    # ghost, one normal point. Section: R 5.5 m, centre 1.6 m high.
+    truth = pd.DataFrame({"frame": [0], "vehicle_id": ["a"], "vclass": ["car"], "x": [100.0],
+                          "y": [-2.0], "heading": [0.0], "length": [4.5], "width": [1.8]})
+    r, hc = 5.5, 1.6
+    elev = np.radians([-10.0, 20.0, 45.0, 45.0, 80.0, 45.0])
+    points = pd.DataFrame({"frame": 0, "vehicle_id": ["a", "a", "a", "a", "", "a"],
+                           "qz": hc + r * np.sin(elev)})
+    corrections = pd.DataFrame({
+        "point": range(6), "is_ghost": [True, True, True, True, True, False],
+        # in box, 0.2 m outside its side (within the margin), 1.0 m beside it, not
+        # corrected, clutter, a normal point
+        "cx": [101.0, 100.0, 100.0, np.nan, 50.0, 100.0],
+        "cy": [-2.0, -2.0 + 0.9 + 0.2, -2.0 - 0.9 - 1.0, np.nan, 0.0, -2.0]})
+    g = ghost_in_box(truth, points, corrections, section=(r, hc))
+    assert g["ghost_points"] == 4                    # from a vehicle and labelled ghost
+    assert g["ghost_in_box"] == pytest.approx(2 / 4)
+    assert g["ghost_corrected"] == pytest.approx(3 / 4)
+    assert g["ghost_in_box_by_class"] == {"car": pytest.approx(0.5)}
+    by = g["ghost_by_elevation"]
+    assert by["-90..0"] == {"share": pytest.approx(0.25), "in_box": pytest.approx(1.0)}
+    assert by["0..30"] == {"share": pytest.approx(0.25), "in_box": pytest.approx(1.0)}
+    assert by["30..60"] == {"share": pytest.approx(0.5), "in_box": pytest.approx(0.0)}
+    assert by["60..90"]["share"] == 0 and np.isnan(by["60..90"]["in_box"])
+    # two blocks add up to the whole
+    both = add_ghost_counts(ghost_counts(truth, points.iloc[:2], corrections.iloc[:2], (r, hc)),
+                            ghost_counts(truth, points, corrections.iloc[2:], (r, hc)))
+    assert both == ghost_counts(truth, points, corrections, (r, hc))
 
 
 # -- the closed loop ------------------------------------------------------------------

@@ -278,6 +278,11 @@ def _jsonable(x):
     return x
 
 
+def _section(scn: Scenario) -> tuple[float, float]:
+    """(radius_m, center_height_m) of the true cross-section, for ghost_by_elevation."""
+    return scn.tunnel.radius_m, scn.tunnel.center_height_m
+
+
 def summarize(scn: Scenario, truth, points, corrections, detections, busy=None,
               sumo_stats=None, stage=None, ghost: dict | None = None,
               n_points: int | None = None, frames: int | None = None) -> dict:
@@ -296,7 +301,7 @@ def summarize(scn: Scenario, truth, points, corrections, detections, busy=None,
                               ghost=ghost.get(m))
         else:
             sc = score_method(truth, detections[detections["method"] == m], points,
-                              corrections[corrections["method"] == m])
+                              corrections[corrections["method"] == m], section=_section(scn))
         if busy is not None and m in busy:
             sc["frames_per_s"] = frames / busy[m] if busy[m] > 0 else math.nan
         methods[m] = sc
@@ -399,7 +404,8 @@ def run(scn: Scenario, out_dir: str | Path | None = None, quiet: bool = True,
             writer.write(name, df)
         count["points"] += len(points)
         for m, c in corrections.groupby("method"):
-            ghost[m] = add_ghost_counts(ghost.get(m), ghost_counts(truth, points, c))
+            ghost[m] = add_ghost_counts(ghost.get(m), ghost_counts(truth, points, c,
+                                                                   _section(scn)))
 
     try:
         _, _, _, _, busy, stage, stats = simulate(scn, quiet, on_chunk, chunk_frames)

@@ -115,7 +115,8 @@ def match(truth: pd.DataFrame, dets: pd.DataFrame, strict: bool = False):
 
 def score_method(truth: pd.DataFrame, dets: pd.DataFrame, points: pd.DataFrame | None = None,
                  corrections: pd.DataFrame | None = None, strict: bool = False,
-                 ghost: dict | None = None) -> dict:
+                 ghost: dict | None = None,
+                 section: tuple[float, float] | None = None) -> dict:
     """All figures of one method. ``truth`` and ``dets`` as in truth.parquet and
     detections.parquet (one method); ``points``/``corrections`` for ghost_in_box, or
     ``ghost``, the ghost_counts already summed over the run's blocks."""
@@ -164,7 +165,7 @@ def score_method(truth: pd.DataFrame, dets: pd.DataFrame, points: pd.DataFrame |
     if ghost is not None:
         out.update(ghost_figures(ghost))
     elif points is not None and corrections is not None:
-        out.update(ghost_in_box(truth, points, corrections))
+        out.update(ghost_in_box(truth, points, corrections, section))
     return out
 
 
@@ -218,15 +219,31 @@ def _tracking_metrics(tr: pd.DataFrame, de: pd.DataFrame) -> dict:
             "fragmentations": int(s["num_fragmentations"].iloc[0])}
 
 
-def ghost_counts(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.DataFrame) -> dict:
+#: bins of where a ghost's bounce lands on the cross-section: the elevation of its
+#: reflection point about the section's centre, degrees (side walls below the centre,
+#: lower walls, upper walls around 45 deg, roof). Eq. 10's 1 / cos(2 beta) makes the
+#: correction ill-conditioned for facets near 45 deg: a height error dz moves the
+#: corrected point sideways by ~dz tan(2 phi) for a facet whose normal is at phi.
+ELEVATION_BINS_DEG = (-90.0, 0.0, 30.0, 60.0, 90.0)
+
+
+def _elevation_labels():
+    b = ELEVATION_BINS_DEG
+    return [f"{b[i]:g}..{b[i + 1]:g}" for i in range(len(b) - 1)]
+
+
+def ghost_counts(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.DataFrame,
+                 section: tuple[float, float] | None = None) -> dict:
     """Counts behind ghost_in_box for one block of frames (points indexed by their row
     in points.parquet): ghost points from vehicles, how many were corrected, how many
-    landed within BOX_MARGIN_M of their vehicle's box, per class. Blocks add up."""
+    landed within BOX_MARGIN_M of their vehicle's box, per class and - with
+    ``section`` = (radius_m, center_height_m) of the tunnel - per elevation of the
+    ghost's reflection point (ELEVATION_BINS_DEG; from its height qz). Blocks add up."""
     c = corrections[corrections["is_ghost"]]
     p = points.loc[c["point"].to_numpy()]
     from_vehicle = (p["vehicle_id"] != "").to_numpy()
     c, p = c[from_vehicle], p[from_vehicle]
-    out = {"n": int(len(c)), "corrected": 0, "inside": 0, "by_class": {}}
+    out = {"n": int(len(c)), "corrected": 0, "inside": 0, "by_class": {}, "by_elevation": {}}
     if len(c) == 0:
         return out
     key = pd.MultiIndex.from_arrays([p["frame"].to_numpy(), p["vehicle_id"].to_numpy()])
@@ -244,6 +261,15 @@ def ghost_counts(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.Data
     out["inside"] = int(inside.sum())
     for k in np.unique(cls):
         out["by_class"][str(k)] = [int((cls == k).sum()), int(inside[cls == k].sum())]
+    if section is not None:
+        radius, hc = section
+        qz = p["qz"].to_numpy(dtype=float)
+        elev = np.degrees(np.arcsin(np.clip((qz - hc) / radius, -1.0, 1.0)))
+        b = np.digitize(elev, ELEVATION_BINS_DEG[1:-1])
+        known = np.isfinite(qz)
+        for i, label in enumerate(_elevation_labels()):
+            sel = known & (b == i)
+            out["by_elevation"][label] = [int(sel.sum()), int(inside[sel].sum())]
     return out
 
 
@@ -251,26 +277,33 @@ def add_ghost_counts(a: dict | None, b: dict) -> dict:
     """Sum of two ghost_counts blocks."""
     if a is None:
         return b
-    by = {k: list(v) for k, v in a["by_class"].items()}
-    for k, (n, i) in b["by_class"].items():
-        old = by.get(k, [0, 0])
-        by[k] = [old[0] + n, old[1] + i]
-    return {"n": a["n"] + b["n"], "corrected": a["corrected"] + b["corrected"],
-            "inside": a["inside"] + b["inside"], "by_class": by}
+    out = {k: a[k] + b[k] for k in ("n", "corrected", "inside")}
+    for part in ("by_class", "by_elevation"):
+        by = {k: list(v) for k, v in a.get(part, {}).items()}
+        for k, (n, i) in b.get(part, {}).items():
+            old = by.get(k, [0, 0])
+            by[k] = [old[0] + n, old[1] + i]
+        out[part] = by
+    return out
 
 
 def ghost_figures(counts: dict | None) -> dict:
     """ghost_in_box (share of ghost points from vehicles corrected to within
     BOX_MARGIN_M of their vehicle's box; uncorrected ones count as outside),
-    ghost_corrected and the per-class shares, from ghost_counts."""
+    ghost_corrected, the per-class shares and, per elevation bin of the reflection
+    point, the share of the ghost points that bounce there and their ghost_in_box."""
     if not counts or counts["n"] == 0:
         return {"ghost_points": 0, "ghost_in_box": math.nan, "ghost_corrected": math.nan,
-                "ghost_in_box_by_class": {}}
-    return {"ghost_points": counts["n"], "ghost_in_box": counts["inside"] / counts["n"],
-            "ghost_corrected": counts["corrected"] / counts["n"],
-            "ghost_in_box_by_class": {k: i / n for k, (n, i) in counts["by_class"].items() if n}}
+                "ghost_in_box_by_class": {}, "ghost_by_elevation": {}}
+    n = counts["n"]
+    return {"ghost_points": n, "ghost_in_box": counts["inside"] / n,
+            "ghost_corrected": counts["corrected"] / n,
+            "ghost_in_box_by_class": {k: i / m for k, (m, i) in counts["by_class"].items() if m},
+            "ghost_by_elevation": {k: {"share": m / n, "in_box": (i / m) if m else math.nan}
+                                   for k, (m, i) in counts.get("by_elevation", {}).items()}}
 
 
-def ghost_in_box(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.DataFrame) -> dict:
+def ghost_in_box(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.DataFrame,
+                 section: tuple[float, float] | None = None) -> dict:
     """Ghost-correction accuracy of one method over whole tables (see ghost_figures)."""
-    return ghost_figures(ghost_counts(truth, points, corrections))
+    return ghost_figures(ghost_counts(truth, points, corrections, section))
