@@ -18,8 +18,7 @@ import numpy as np
 from detector import Algorithm, build_model
 from radar_model import Radar, RadarSpec, placement_pose
 from sumo_networks import geometry, preset
-from sumo_networks.simulation import VEHICLE_STATE_DTYPE
-from sumo_networks.vtypes import vehicle_class
+from test_radar import states, vehicle     # vehicle states at road-frame (s, n)
 from twin.bridge import detector_tunnel
 
 PUBLIC = preset("public")
@@ -62,17 +61,9 @@ def test_the_chord_near_45_degrees_hides_the_lateral_position():
 def test_the_wall_radar_sees_most_ghosts_through_its_own_wall():
     pose = placement_pose(PUBLIC, "wall")
     radar = Radar(PUBLIC, RadarSpec(ideal=True), pose)
-    rows = []
-    for i, (vclass, s, n) in enumerate([("car", 120.0, 2.2), ("car", 200.0, -2.2),
-                                        ("box_truck", 160.0, -2.2), ("car", 260.0, 2.2)]):
-        c = vehicle_class(vclass)
-        x, y = geometry.road_to_tunnel(PUBLIC, s, n)
-        _, _, h = geometry.centerline_at_s(PUBLIC, s)
-        rows.append((f"v{i}", vclass, float(x), float(y), float(h), 15.0, 0.0, c.length_m,
-                     c.width_m, c.height_m, 0, s, n))
-    v = np.zeros(len(rows), VEHICLE_STATE_DTYPE)
-    for i, r in enumerate(rows):
-        v[i] = r
+    v = states(*(vehicle(f"v{i}", vclass, PUBLIC, s, n) for i, (vclass, s, n) in enumerate(
+        [("car", 120.0, 2.2), ("car", 200.0, -2.2), ("box_truck", 160.0, -2.2),
+         ("car", 260.0, 2.2)])))
     pts = radar.frame(v, 0.0).points
     ghosts = pts[(pts["type"] == 2) & np.isfinite(pts["qz"])]
     assert len(ghosts) >= 10

@@ -225,11 +225,8 @@ def _tracking_metrics(tr: pd.DataFrame, de: pd.DataFrame) -> dict:
 #: correction ill-conditioned for facets near 45 deg: a height error dz moves the
 #: corrected point sideways by ~dz tan(2 phi) for a facet whose normal is at phi.
 ELEVATION_BINS_DEG = (-90.0, 0.0, 30.0, 60.0, 90.0)
-
-
-def _elevation_labels():
-    b = ELEVATION_BINS_DEG
-    return [f"{b[i]:g}..{b[i + 1]:g}" for i in range(len(b) - 1)]
+_ELEVATION_LABELS = tuple(f"{a:g}..{b:g}" for a, b in zip(ELEVATION_BINS_DEG[:-1],
+                                                         ELEVATION_BINS_DEG[1:]))
 
 
 def ghost_counts(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.DataFrame,
@@ -267,7 +264,7 @@ def ghost_counts(truth: pd.DataFrame, points: pd.DataFrame, corrections: pd.Data
         elev = np.degrees(np.arcsin(np.clip((qz - hc) / radius, -1.0, 1.0)))
         b = np.digitize(elev, ELEVATION_BINS_DEG[1:-1])
         known = np.isfinite(qz)
-        for i, label in enumerate(_elevation_labels()):
+        for i, label in enumerate(_ELEVATION_LABELS):
             sel = known & (b == i)
             out["by_elevation"][label] = [int(sel.sum()), int(inside[sel].sum())]
     return out
