@@ -37,6 +37,24 @@ def sector_angle_for_error(radius_m: float, max_error_m: float) -> float:
     return 2 * math.asin(x)
 
 
+#: Longest path segment of a curved tunnel, m (the paper's L_max, Section 2.3.3).
+MAX_SEGMENT_M = 100.0
+
+
+def segment_length_for_error(rho_m: float, max_error_m: float) -> float:
+    """Longest path segment L (m) on a centerline of radius of curvature ``rho_m`` with
+    E_p = L tan(L / rho) <= max_error_m (Eq. 4 with the segment's turn dphi = L / rho).
+
+    L tan(L / rho) rises monotonically from 0 on (0, pi rho / 2), so the root is
+    bracketed there; L ~ sqrt(E rho) for E << rho. (A fixed-point iteration
+    L <- E / tan(L / rho) does not converge: its slope at the root is ~ -1.)
+    """
+    from scipy.optimize import brentq
+
+    f = lambda L: L * math.tan(L / rho_m) - max_error_m
+    return brentq(f, 0.0, 0.5 * math.pi * rho_m * (1 - 1e-9), xtol=1e-12, rtol=1e-15)
+
+
 @dataclass(frozen=True)
 class Facets:
     """Planar facets of the tunnel surface. All arrays are indexed by facet.
@@ -104,7 +122,7 @@ def build_facets(spec: TunnelSpec, max_error_m: float = 0.25, road: bool = False
     """Facets of the true surface of ``spec`` over ``s_range`` (default the tunnel).
 
     Sector angle from Eq. 4's E_c; segment length L from E_p = L tan(L / rho_min)
-    (one segment per tunnel if straight, capped at 100 m otherwise).
+    (one segment per tunnel if straight, capped at MAX_SEGMENT_M otherwise).
     """
     span = spec.arc_span_rad
     theta_max = sector_angle_for_error(spec.radius_m, max_error_m)
@@ -114,11 +132,8 @@ def build_facets(spec: TunnelSpec, max_error_m: float = 0.25, road: bool = False
     if math.isinf(rho):
         n_seg = 1
     else:
-        # solve L tan(L / rho) = E by fixed point, L ~ sqrt(E rho)
-        L = math.sqrt(max_error_m * rho)
-        for _ in range(20):
-            L = max_error_m / math.tan(L / rho)
-        n_seg = int(math.ceil((s1 - s0) / min(L, 100.0)))
+        L = segment_length_for_error(rho, max_error_m)
+        n_seg = int(math.ceil((s1 - s0) / min(L, MAX_SEGMENT_M)))
     stations = np.linspace(s0, s1, n_seg + 1)
     px, py, _ = geometry.centerline_at_s(spec, stations)
     p = np.stack([px, py], axis=1)

@@ -60,6 +60,29 @@ def lon_limit(length, strict: bool = False):
     return np.maximum(LON_MAX_M, length / 2 + LON_END_MARGIN_M)
 
 
+def tp_box(tx, ty, th, dx, dy, lon_max=LON_MAX_M):
+    """The TP rule for every (truth, detection) pair of one frame, in the road frame at
+    the truth vehicle: error (ex, ey) rotated by the road heading th into
+    longitudinal lon = ex cos th + ey sin th and lateral lat = -ex sin th + ey cos th.
+
+    Args:
+        tx, ty, th: (T,) truth centres (m) and road headings (rad, CCW from +x);
+            dx, dy: (D,) detections (m); lon_max: scalar or (T,) longitudinal bound (m).
+
+    Returns:
+        ok (T, D) bool |lat| <= LAT_MAX_M and |lon| <= lon_max; dist (T, D) Euclidean
+        distance, m; lat, lon (T, D), m.
+    """
+    ex = np.asarray(dx, dtype=float)[None, :] - np.asarray(tx, dtype=float)[:, None]
+    ey = np.asarray(dy, dtype=float)[None, :] - np.asarray(ty, dtype=float)[:, None]
+    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+    lon = ex * c + ey * s
+    lat = -ex * s + ey * c
+    lon_max = np.broadcast_to(np.asarray(lon_max, dtype=float), np.shape(tx))[:, None]
+    ok = (np.abs(lat) <= LAT_MAX_M) & (np.abs(lon) <= lon_max)
+    return ok, np.hypot(ex, ey), lat, lon
+
+
 def match_frame(tx, ty, th, dx, dy, lon_max=LON_MAX_M):
     """Match one frame. tx, ty, th: truth centres and road headings; dx, dy:
     detections; lon_max: scalar or per-truth longitudinal bound (m). Returns
@@ -67,14 +90,8 @@ def match_frame(tx, ty, th, dx, dy, lon_max=LON_MAX_M):
     if len(tx) == 0 or len(dx) == 0:
         z = np.zeros(0)
         return np.zeros((0, 2), int), np.zeros(0, bool), z, z
-    ex = dx[None, :] - tx[:, None]
-    ey = dy[None, :] - ty[:, None]
-    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
-    lon = ex * c + ey * s
-    lat = -ex * s + ey * c
-    lon_max = np.broadcast_to(np.asarray(lon_max, dtype=float), np.shape(tx))[:, None]
-    ok = (np.abs(lat) <= LAT_MAX_M) & (np.abs(lon) <= lon_max)
-    cost = np.hypot(ex, ey) + np.where(ok, 0.0, _BIG)
+    ok, dist, lat, lon = tp_box(tx, ty, th, dx, dy, lon_max)
+    cost = dist + np.where(ok, 0.0, _BIG)
     r, k = linear_sum_assignment(cost)
     return np.column_stack([r, k]), ok[r, k], lat[r, k], lon[r, k]
 
@@ -161,7 +178,7 @@ def score_method(truth: pd.DataFrame, dets: pd.DataFrame, points: pd.DataFrame |
                                    prev["fp"] + int((~de["tp"][sel_d]).sum()),
                                    prev["fn"] + int(sel_t.sum()) - tpi)
     out["spatial_lag_m"], out["vehicles_detected"], out["vehicles_in_region"] = _lag(tr)
-    out.update(_tracking_metrics(tr, de))
+    out.update(_tracking_metrics(tr, de, strict))
     if ghost is not None:
         out.update(ghost_figures(ghost))
     elif points is not None and corrections is not None:
@@ -181,9 +198,10 @@ def _lag(tr: pd.DataFrame):
     return (float(lag.mean()) if len(lag) else math.nan), int(len(first_tp)), int(len(entry))
 
 
-def _tracking_metrics(tr: pd.DataFrame, de: pd.DataFrame) -> dict:
+def _tracking_metrics(tr: pd.DataFrame, de: pd.DataFrame, strict: bool = False) -> dict:
     """MOTA, MOTP, IDF1, ID switches and fragmentations with motmetrics; distances are
-    Euclidean, NaN (no match possible) outside the TP box."""
+    Euclidean, NaN (no match possible) outside the TP box (:func:`tp_box`, the same
+    rule and ``strict`` as the matching)."""
     import motmetrics as mm
 
     acc = mm.MOTAccumulator(auto_id=False)
@@ -197,14 +215,10 @@ def _tracking_metrics(tr: pd.DataFrame, de: pd.DataFrame) -> dict:
         t = tg.get(f, empty_t)
         d = dg.get(f, empty_d)
         if len(t) and len(d):
-            ex = d["x"].to_numpy()[None, :] - t["x"].to_numpy()[:, None]
-            ey = d["y"].to_numpy()[None, :] - t["y"].to_numpy()[:, None]
-            h = t["road_heading"].to_numpy()[:, None]
-            lon = ex * np.cos(h) + ey * np.sin(h)
-            lat = -ex * np.sin(h) + ey * np.cos(h)
-            lim = lon_limit(t["length"].to_numpy())[:, None]
-            dist = np.where((np.abs(lat) <= LAT_MAX_M) & (np.abs(lon) <= lim),
-                            np.hypot(ex, ey), np.nan)
+            ok, dist, _, _ = tp_box(t["x"].to_numpy(), t["y"].to_numpy(),
+                                    t["road_heading"].to_numpy(), d["x"].to_numpy(),
+                                    d["y"].to_numpy(), lon_limit(t["length"].to_numpy(), strict))
+            dist = np.where(ok, dist, np.nan)
         else:
             dist = np.zeros((len(t), len(d)))
         acc.update(t["oid"].tolist(), d["track_id"].tolist(), dist, frameid=int(f))

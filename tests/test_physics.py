@@ -1,0 +1,246 @@
+"""Known-value tests of the physics, each against an independent calculation.
+
+The radar model, the detector's correction and the scoring are about to change a
+lot; these tests pin what they compute today from first principles, so that a
+change of a loss, a path length, a root or a rotation shows up as a red test.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.optimize import brentq
+
+from radar_model import Radar, RadarSpec, build_facets, placement_pose
+from radar_model.scene import scattering_centres
+from radar_model.surface import MATERIAL_LOSS_DB
+from sumo_networks import TunnelSpec, geometry, preset
+from twin.scoring import score_method
+
+from helpers import states, vehicle
+
+STRAIGHT, CURVED = preset("straight"), preset("curved")
+
+
+# -- the surface: segment length of Eq. 4's E_p = L tan(L / rho) -----------------------
+
+
+def _root_segment_length(rho: float, error: float) -> float:
+    """The L with L tan(L / rho) = error, by a plain bracketing solve."""
+    return brentq(lambda L: L * math.tan(L / rho) - error, 1e-9, 0.999 * rho * math.pi / 2,
+                  xtol=1e-15, rtol=1e-15)
+
+
+def test_segments_meet_the_path_error_bound_of_eq4():
+    # a tight curve (radius 50 m at x = 0): a fixed-point iteration for L there
+    # oscillates about the root and stops 0.003 m long, so E_p exceeds the budget
+    spec = TunnelSpec(length_m=60.0, centerline=(0.0, 0.0, 0.01, 0.0), approach_m=50.0,
+                      departure_m=50.0)
+    rho = spec.min_curvature_radius_m
+    error = 0.25
+    L = _root_segment_length(rho, error)
+    # a stretch whose length is just over n segments of the root length
+    n = 10
+    span = n * (L + 0.5 * 0.0031)
+    facets = build_facets(spec, max_error_m=error, s_range=(0.0, span))
+    ds = np.diff(facets.seg_start_s)
+    e_p = ds * np.tan(ds / rho)
+    assert e_p.max() <= error * (1 + 1e-9)
+
+
+# -- scoring ------------------------------------------------------------------------
+
+
+def _truth(rows):
+    cols = ["frame", "vehicle_id", "vclass", "x", "y", "heading", "road_heading", "ds",
+            "length", "width", "occluded", "in_region", "ghost_points"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def _dets(rows):
+    return pd.DataFrame(rows, columns=["frame", "track_id", "x", "y", "ds", "in_region"])
+
+
+def test_strict_scoring_applies_to_the_tracking_metrics_too():
+    # a 12 m truck seen at its near end, 6 m ahead of its centre, for 5 frames: a TP
+    # under the default long-vehicle bound, an FP + FN under the paper's strict 5 m
+    truth = _truth([[k, "t", "box_truck", 100.0 + k, -2.0, 0.0, 0.0, 100.0 + k, 12.0, 2.55,
+                     False, True, 0] for k in range(5)])
+    dets = _dets([[k, 7, 94.0 + k, -2.0, 94.0 + k, True] for k in range(5)])
+    loose = score_method(truth, dets)
+    assert loose["f1"] == pytest.approx(1.0, abs=0) and loose["mota"] == pytest.approx(1.0, abs=0)
+    assert loose["idf1"] == pytest.approx(1.0, abs=0)
+    strict = score_method(truth, dets, strict=True)
+    assert strict["tp"] == 0 and strict["f1"] == pytest.approx(0.0, abs=0)
+    # no match possible: every frame one miss and one false positive
+    assert strict["mota"] == pytest.approx(1 - (5 + 5) / 5, abs=1e-12)
+    assert strict["idf1"] == pytest.approx(0.0, abs=0)
+
+
+@pytest.mark.parametrize("heading_deg", [30.0, -50.0, 140.0])
+def test_scoring_rotates_errors_into_the_road_frame(heading_deg):
+    # on a road heading h, a detection 4.0 m along the road and 1.2 m across is a TP;
+    # the same offset as raw (dx, dy) would be an FP for a heading-0 rule
+    h = math.radians(heading_deg)
+    along, across = 4.0, 1.2
+    dx = along * math.cos(h) - across * math.sin(h)
+    dy = along * math.sin(h) + across * math.cos(h)
+    assert abs(dy) > 1.5 or abs(dx) > 5.0 or abs(dx) > 1.5     # not a TP without rotation
+    truth = _truth([[0, "c", "car", 100.0, 50.0, h, h, 100.0, 4.5, 1.8, False, True, 0]])
+    s = score_method(truth, _dets([[0, 1, 100.0 + dx, 50.0 + dy, 100.0, True]]))
+    assert s["tp"] == 1 and s["mota"] == pytest.approx(1.0, abs=0)
+    # and 1.6 m across (over the lateral bound), 0.0 along: an FP whatever the heading
+    dx, dy = -1.6 * math.sin(h), 1.6 * math.cos(h)
+    s = score_method(truth, _dets([[0, 1, 100.0 + dx, 50.0 + dy, 100.0, True]]))
+    assert s["tp"] == 0 and s["fp"] == 1 and s["mota"] == pytest.approx(-1.0, abs=1e-12)
+    # and 5.5 m along (over the 5 m bound), 0.0 across: an FP, although its offset
+    # in x or y alone may be well under 5 m
+    dx, dy = 5.5 * math.cos(h), 5.5 * math.sin(h)
+    s = score_method(truth, _dets([[0, 1, 100.0 + dx, 50.0 + dy, 100.0, True]]))
+    assert s["tp"] == 0 and s["fp"] == 1 and math.isnan(s["motp"])
+    # 4.9 m along and 1.4 m across is a TP only with lateral and longitudinal in the
+    # right roles: swapped, 4.9 m across would be far over the lateral bound
+    dx = 4.9 * math.cos(h) - 1.4 * math.sin(h)
+    dy = 4.9 * math.sin(h) + 1.4 * math.cos(h)
+    assert score_method(truth, _dets([[0, 1, 100.0 + dx, 50.0 + dy, 100.0, True]]))["tp"] == 1
+    dx = 1.4 * math.cos(h) - 4.9 * math.sin(h)
+    dy = 1.4 * math.sin(h) + 4.9 * math.cos(h)
+    assert score_method(truth, _dets([[0, 1, 100.0 + dx, 50.0 + dy, 100.0, True]]))["tp"] == 0
+
+
+def test_scoring_on_the_curved_preset_uses_the_road_heading_at_the_vehicle():
+    # a car at s = 450 m on the curved preset (the road has turned ~10 deg), a
+    # detection 1.3 m to its left in the road frame: a TP; the same offset applied in
+    # the tunnel frame's y would put it ~1.3 m sideways and 0.2 m along, but a
+    # rotation by the wrong heading (0) moves it beyond the lateral bound here
+    s0, n0 = 450.0, -2.0
+    x, y = geometry.road_to_tunnel(CURVED, s0, n0)
+    _, _, rh = geometry.centerline_at_s(CURVED, s0)
+    rh = float(rh)
+    assert math.degrees(rh) > 5.0
+    xd, yd = geometry.road_to_tunnel(CURVED, s0 + 4.8, n0 + 1.3)
+    truth = _truth([[0, "c", "car", float(x), float(y), rh, rh, 400.0, 4.5, 1.8, False, True,
+                     0]])
+    s = score_method(truth, _dets([[0, 1, float(xd), float(yd), 400.0, True]]))
+    assert s["tp"] == 1
+    # the error seen with heading 0 is over a bound: the test can tell
+    ex, ey = float(xd) - float(x), float(yd) - float(y)
+    assert abs(ey) > 1.5 or abs(ex) > 5.0
+
+
+# -- the radar equation for every path order --------------------------------------------
+
+
+def _centre_table(vehicles, R):
+    P, owner, rcs, vel, normal = scattering_centres(vehicles, R)
+    return P, rcs, vel, normal
+
+
+def _lookup(P, pts):
+    """Row of P (scattering centres) for each point's truth (sx, sy, sz)."""
+    s = np.column_stack([pts["sx"], pts["sy"], pts["sz"]])
+    d = np.linalg.norm(s[:, None, :] - P[None, :, :], axis=2)
+    k = d.argmin(axis=1)
+    assert np.allclose(d[np.arange(len(k)), k], 0.0, atol=1e-9)
+    return k
+
+
+def _cos_towards(normal, p, a):
+    d = a - p
+    return np.clip(np.einsum("ij,ij->i", normal, d) / np.linalg.norm(d, axis=1), 0.0, None)
+
+
+@pytest.mark.parametrize("spec", [STRAIGHT, CURVED], ids=["straight", "curved"])
+def test_snr_and_range_of_every_order_from_path_lengths_and_wall_loss(spec):
+    """Mosaic Eq. 1 for the specular image method, written out independently from the
+    truth columns (scatterer P, specular point Q): with L_d = |RP| and L_w = |RQ| + |QP|,
+
+        order 1: SNR = SNR_ref + 10 log(sigma/sigma_ref) + 10 log(cos^2 psi_R) - 40 log(L_d/R_ref)
+        order 3: ... + 10 log(cos^2 psi_Q) - 40 log(L_w/R_ref) - 2 Gamma_dB
+        order 2: ... + 10 log(cos psi_R cos psi_Q) - 20 log(L_d/R_ref) - 20 log(L_w/R_ref) - Gamma_dB
+
+    and the reported range is L_d, L_w and (L_d + L_w) / 2."""
+    radar_spec = RadarSpec(ideal=True, pfa=0.9999)      # threshold -40 dB: every path
+    pose = placement_pose(spec, "entrance")
+    radar = Radar(spec, radar_spec, pose)
+    R = radar.xyz
+    veh = states(vehicle("a", "car", spec, 160.0, -2.0), vehicle("b", "box_truck", spec, 230.0,
+                                                                  2.0))
+    pts = radar.frame(veh, 0.0).points
+    P, rcs, _, normal = _centre_table(veh, R)
+    gamma = MATERIAL_LOSS_DB[spec.wall_material]
+    ref = radar_spec.range_ref_m
+    for order in (1, 2, 3):
+        assert (pts["order"] == order).sum() > 5, order
+    k = _lookup(P, pts)
+    p = P[k]
+    q = np.column_stack([pts["qx"], pts["qy"], pts["qz"]])
+    Rb = np.broadcast_to(R, p.shape)
+    l_d = np.linalg.norm(p - R, axis=1)
+    with np.errstate(invalid="ignore"):
+        l_w = np.linalg.norm(q - R, axis=1) + np.linalg.norm(p - q, axis=1)
+        c_r = _cos_towards(normal[k], p, Rb)
+        c_q = _cos_towards(normal[k], p, np.where(np.isnan(q), 0.0, q))
+    base = radar_spec.snr_ref_db + 10 * np.log10(rcs[k] / radar_spec.rcs_ref_m2)
+    o = pts["order"]
+    expect = np.where(o == 1, base + 10 * np.log10(c_r ** 2) - 40 * np.log10(l_d / ref), np.nan)
+    expect = np.where(o == 3, base + 10 * np.log10(c_q ** 2) - 40 * np.log10(l_w / ref)
+                      - 2 * gamma, expect)
+    expect = np.where(o == 2, base + 10 * np.log10(c_r * c_q) - 20 * np.log10(l_d / ref)
+                      - 20 * np.log10(l_w / ref) - gamma, expect)
+    np.testing.assert_allclose(pts["snr_db"], expect, rtol=0, atol=1e-9)
+    rng = np.where(o == 1, l_d, np.where(o == 3, l_w, 0.5 * (l_d + l_w)))
+    np.testing.assert_allclose(pts["range"], rng, rtol=0, atol=1e-9)
+    # the specular point lies on the wall: on its sector's chord (inside the circle by
+    # at most Eq. 4's 0.25 m budget) and, in a curve, off the road frame's normal plane
+    # by at most the path segment's sagitta L^2 / (8 rho)
+    g = o >= 2
+    _, n_q = geometry.tunnel_to_road(spec, q[g, 0], q[g, 1])
+    r_q = np.hypot(n_q, q[g, 2] - spec.center_height_m)
+    seg = np.diff(radar.facets.seg_start_s).max()
+    sagitta = seg ** 2 / (8 * spec.min_curvature_radius_m)
+    assert np.all(r_q <= spec.radius_m + sagitta + 1e-6)
+    assert np.all(r_q >= spec.radius_m - 0.25 - sagitta - 1e-6)
+
+
+@pytest.mark.xfail(strict=True, reason="order-3 relay spreading uses R_ref^8: fix pending")
+def test_relay_wall_model_is_mosaic_eq1_with_the_wall_as_a_fresnel_zone_scatterer():
+    """Mosaic Eq. 1 literally, the wall at Q a scatterer of RCS sigma_r = pi lambda a b /
+    (a + b) * Gamma (first Fresnel zone area of the two legs a = |RQ|, b = |QP|):
+
+        order 3: SNR_ref + sigma_dB + 10 log cos^2 psi_Q + 2 (10 log(sigma_r / 4 pi))
+                 - 10 log(a^2 b^2 b^2 a^2 / R_ref^4)   (four legs R->Q->P->Q->R)
+        order 2: SNR_ref + sigma_dB + 10 log(cos psi_R cos psi_Q) + 10 log(sigma_r / 4 pi)
+                 - 10 log(L_d^2 a^2 b^2 / R_ref^4)"""
+    spec = STRAIGHT
+    # a very sensitive radar so that every path is reported, whatever its power
+    radar_spec = RadarSpec(ideal=True, snr_ref_db=150.0, wall_model="relay")
+    radar = Radar(spec, radar_spec, placement_pose(spec, "entrance"))
+    R = radar.xyz
+    veh = states(vehicle("a", "car", spec, 160.0, -2.0))
+    pts = radar.frame(veh, 0.0).points
+    pts = pts[pts["order"] >= 2]
+    assert len(pts) > 5
+    P, rcs, _, normal = _centre_table(veh, R)
+    k = _lookup(P, pts)
+    p = P[k]
+    q = np.column_stack([pts["qx"], pts["qy"], pts["qz"]])
+    a = np.linalg.norm(q - R, axis=1)
+    b = np.linalg.norm(p - q, axis=1)
+    l_d = np.linalg.norm(p - R, axis=1)
+    lam = 299_792_458.0 / radar_spec.carrier_hz
+    gamma_lin = 10 ** (-MATERIAL_LOSS_DB[spec.wall_material] / 10)
+    sigma_r = math.pi * lam * a * b / (a + b) * gamma_lin
+    relay = 10 * np.log10(sigma_r / (4 * math.pi))
+    base = radar_spec.snr_ref_db + 10 * np.log10(rcs[k] / radar_spec.rcs_ref_m2)
+    c_r = _cos_towards(normal[k], p, np.broadcast_to(R, p.shape))
+    c_q = _cos_towards(normal[k], p, q)
+    ref4 = radar_spec.range_ref_m ** 4
+    o = pts["order"]
+    expect = np.where(
+        o == 3, base + 10 * np.log10(c_q ** 2) + 2 * relay - 10 * np.log10(a**4 * b**4 / ref4),
+        base + 10 * np.log10(c_r * c_q) + relay - 10 * np.log10(l_d**2 * a**2 * b**2 / ref4))
+    np.testing.assert_allclose(pts["snr_db"], expect, rtol=0, atol=1e-6)
