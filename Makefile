@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test test-fast bench clean
 
 $(PY):
 	@$(PYTHON) -c "import sys; sys.exit(sys.version_info < (3, 11))" || \
@@ -20,9 +20,15 @@ demo: $(STAMP)
 	$(VENV)/bin/tunnel-twin compare examples/demo.toml --out runs/demo
 	$(VENV)/bin/tunnel-twin plot runs/demo --no-gif
 
+# the suite in parallel over the machine's cores (pytest-xdist; one libsumo per worker)
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto
+
+# everything but the scenario library (marked slow)
+test-fast: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(PY) -m pytest -q -n auto -m "not slow"
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sumo.py

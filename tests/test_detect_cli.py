@@ -14,7 +14,7 @@ from sumo_networks import preset
 from twin import cli
 from twin.detect import read_points
 
-from test_radar import states, vehicle
+from helpers import states, vehicle
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ import numpy as np
 from detector import Algorithm, build_model
 from radar_model import Radar, RadarSpec, placement_pose
 from sumo_networks import geometry, preset
-from test_radar import states, vehicle     # vehicle states at road-frame (s, n)
+from helpers import states, vehicle     # vehicle states at road-frame (s, n)
 from twin.bridge import detector_tunnel
 
 PUBLIC = preset("public")

@@ -154,7 +154,10 @@ def test_only_one_libsumo_instance_per_process(networks):
             Simulation(networks["straight"], demand, seed=2, duration_s=10.0).start()
     # after closing, a new one starts
     with Simulation(networks["straight"], demand, seed=2, duration_s=1.0) as sim:
-        assert len(sim.step()) >= 0
+        st = sim.step()
+        assert sim.time == pytest.approx(0.1, abs=1e-9) and st.dtype == VEHICLE_STATE_DTYPE
+        assert Simulation._active is sim
+    assert Simulation._active is None
 
 
 def test_overload_reports_backlog_and_flow_achieved(networks):

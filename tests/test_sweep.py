@@ -105,12 +105,23 @@ def test_bad_axes_are_named(tmp_path, axes, match):
         expand(load_sweep(sweep_file(tmp_path, axes=axes)))
 
 
-def test_unanswering_scheduler_fails_fast(tmp_path):
+def test_unanswering_scheduler_fails_fast(tmp_path, monkeypatch):
+    # fast = the client gives up after a bounded connect timeout (the time it takes
+    # is measured in benchmarks/bench_fail_fast.py, not asserted here)
+    import dask.distributed
+    from dask.utils import parse_timedelta
+
+    real, asked = dask.distributed.Client, []
+
+    def client(*args, **kw):
+        asked.append(kw.get("timeout"))
+        return real(*args, **kw)
+    monkeypatch.setattr(dask.distributed, "Client", client)
     spec = load_sweep(sweep_file(tmp_path))
-    t0 = time.time()
     with pytest.raises(SweepError, match=r"scheduler tcp://127\.0\.0\.1:9 does not answer"):
         run_sweep(spec, tmp_path / "out", scheduler="tcp://127.0.0.1:9", log=lambda *_: None)
-    assert time.time() - t0 < 20
+    assert len(asked) == 1 and asked[0] is not None and parse_timedelta(asked[0]) <= 10
+    assert not (tmp_path / "out" / "results.parquet").exists()
 
 
 def test_incompatible_results_folder_is_refused_and_kept(tmp_path):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -16,7 +15,7 @@ from twin import cli
 from twin.run import load_run, run, write_run
 from twin.scenario import ScenarioError, from_dict, load
 from twin.scoring import add_ghost_counts, ghost_counts, ghost_in_box, match_frame, score_method
-from twin.suite import check_expect, run_suite
+from twin.suite import check_expect, scenario_files
 
 BASE = {
     "name": "t", "seed": 1, "duration_s": 12.0,
@@ -233,12 +232,17 @@ def test_plots_are_written(e2e_run):
     ({"tunnel": {"preset": "stright"}}, r"unknown tunnel preset 'stright'"),
     ({"traffic": {"event": [{"kind": "flood"}]}}, r"kind must be one of speed_limit"),
 ])
-def test_bad_scenarios_fail_before_sumo_starts(change, match):
-    t0 = time.perf_counter()
+def test_bad_scenarios_fail_before_sumo_starts(change, match, monkeypatch):
+    # nothing may be built or simulated before the scenario is valid
+    import twin.run
+
+    def no(*_, **__):
+        raise AssertionError("work started before the scenario was validated")
+    monkeypatch.setattr(twin.run, "build_network", no)
+    monkeypatch.setattr(Simulation, "start", no)
     with pytest.raises(ScenarioError, match=match):
         from_dict(BASE | change, source="bad.toml")
     assert Simulation._active is None
-    assert time.perf_counter() - t0 < 1.0
 
 
 def test_scenario_file_errors_name_the_file(tmp_path):
@@ -253,27 +257,33 @@ def test_scenario_file_errors_name_the_file(tmp_path):
 # -- suites ------------------------------------------------------------------------------
 
 
-def test_library_suite_passes_and_shows_the_effects(tmp_path):
-    junit = tmp_path / "junit.xml"
-    records = run_suite("scenarios", junit=junit, log=lambda *_: None)
-    assert len(records) == 19
-    bad = [(r["name"], r["failures"], r["error"]) for r in records if not r["ok"]]
-    assert not bad
-    root = ET.parse(junit).getroot()
-    assert root.get("tests") == "19" and root.get("failures") == "0"
-    by = {r["name"]: r["summary"]["methods"] for r in records}
-    for name, m in by.items():
-        assert m["ghost_removal"]["f1"] > m["raw"]["f1"], name
-    # occlusion with ghost paths: mmtunnel recovers occluded vehicles raw cannot
-    for name in ("occlusion-straight-entrance", "occlusion-straight-exit"):
-        m = by[name]
-        assert m["mmtunnel"]["occluded_recall"] > m["raw"]["occluded_recall"] + 0.2, name
+LIBRARY = scenario_files("scenarios")
+
+
+def test_the_library_holds_its_19_scenarios():
+    assert [p.stem for p in LIBRARY][:2] == ["cars-curved-entrance", "cars-curved-exit"]
+    assert len(LIBRARY) == 19
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", LIBRARY, ids=lambda p: p.stem)
+def test_library_scenario_meets_its_bounds_and_shows_the_effects(path):
+    """One scenario of the library (what `tunnel-twin suite scenarios/` runs): its own
+    [expect] bounds hold; ghost removal beats raw points; where ghost paths exist,
+    mmtunnel recovers occluded vehicles raw cannot; inside the unrecoverable shadow no
+    method sees the occluded car."""
+    scn = load(path)
+    summary = run(scn)
+    assert check_expect(summary, scn.expect) == []
+    m = summary["methods"]
+    assert m["ghost_removal"]["f1"] > m["raw"]["f1"]
+    if scn.name in ("occlusion-straight-entrance", "occlusion-straight-exit"):
+        assert m["mmtunnel"]["occluded_recall"] > m["raw"]["occluded_recall"] + 0.2
         assert (m["mmtunnel"]["occluded_recall_reachable"]
-                > (m["raw"]["occluded_recall_reachable"] or 0.0) + 0.5), name
-    # inside the unrecoverable shadow no method sees the occluded car
-    for name in ("occlusion-close-straight-entrance", "occlusion-close-straight-exit"):
-        assert by[name]["mmtunnel"]["occluded_recall"] == 0.0
-        assert by[name]["mmtunnel"]["occluded_reachable_frames"] == 0
+                > (m["raw"]["occluded_recall_reachable"] or 0.0) + 0.5)
+    if scn.name in ("occlusion-close-straight-entrance", "occlusion-close-straight-exit"):
+        assert m["mmtunnel"]["occluded_recall"] == 0.0
+        assert m["mmtunnel"]["occluded_reachable_frames"] == 0
 
 
 def test_a_broken_plugin_fails_the_suite_with_a_readable_report(tmp_path, capsys):
