@@ -198,10 +198,17 @@ def select(idx_ghost, tx, ty, l_path, n_ghosts: int, anchors: np.ndarray, d_max:
 def curve_tangents(model: TunnelModel, radar: DetectorRadar, gx, gy, d_reflect,
                    side, iterations: int = 12):
     """Appendix A, Eq. 19-24: the centerline point S whose normal meets the radar-to-
-    ghost line at lateral distance d from the curved centerline, by Newton's method.
+    ghost line at lateral distance d from the curved centerline, on the ghost's side
+    (``side`` +1 left, -1 right), by Newton's method.
 
-    Solves g(x_s) = (y(x_s) - b1 x_s - b0) sqrt(1 + m_s^2) - side d (b1 m_s + 1) = 0
-    (Eq. 23 with its denominators multiplied out), m_s = y'(x_s).
+    Solves g(x_s) = (y(x_s) - b1 x_s - b0) sqrt(1 + m_s^2) + side d (b1 m_s + 1) = 0
+    (Eq. 23 with its denominators multiplied out and d signed), m_s = y'(x_s). The
+    sign: with Eq. 20-21, R - S = (-m_s, 1) (b0 + b1 x_s - y_s) / (b1 m_s + 1), so R lies
+    a distance d to the left of S (along the left normal (-m_s, 1) / sqrt(1 + m_s^2))
+    when y_s - b1 x_s - b0 = -d (b1 m_s + 1) / sqrt(1 + m_s^2). Eq. 23 as printed
+    leaves the side to |.|; taking +side d there puts R on the far side of the
+    centerline, which a straight tunnel never notices (its tangent is the same
+    everywhere) but a curved one does (the tangent of a wrong station, or no root).
 
     Returns:
         m_s, b_s (Eq. 24) per (ghost, d) pair, and converged (bool).
@@ -215,8 +222,8 @@ def curve_tangents(model: TunnelModel, radar: DetectorRadar, gx, gy, d_reflect,
     for _ in range(iterations):
         y, m, k = cubic(a, xs), cubic_slope(a, xs), cubic_curvature(a, xs)
         root = np.sqrt(1 + m * m)
-        g = (y - b1 * xs - b0) * root - side * d_reflect * (b1 * m + 1)
-        dg = (m - b1) * root + (y - b1 * xs - b0) * m * k / root - side * d_reflect * b1 * k
+        g = (y - b1 * xs - b0) * root + side * d_reflect * (b1 * m + 1)
+        dg = (m - b1) * root + (y - b1 * xs - b0) * m * k / root + side * d_reflect * b1 * k
         step = g / np.where(np.abs(dg) < 1e-12, 1e-12, dg)
         xs = xs - step
         if np.all(np.abs(step) < 1e-9):

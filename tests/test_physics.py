@@ -14,13 +14,18 @@ import pandas as pd
 import pytest
 from scipy.optimize import brentq
 
+import detector
+from detector import Algorithm, DetectorRadar, DetectorTunnel, build_model
+from detector.correction import curve_tangents, label_ghosts
+from detector.model import cubic, cubic_slope
 from radar_model import Radar, RadarSpec, build_facets, placement_pose
 from radar_model.scene import scattering_centres
 from radar_model.surface import MATERIAL_LOSS_DB
 from sumo_networks import TunnelSpec, geometry, preset
+from twin.bridge import detector_params
 from twin.scoring import score_method
 
-from helpers import states, vehicle
+from helpers import states, traffic, vehicle
 
 STRAIGHT, CURVED = preset("straight"), preset("curved")
 
@@ -244,3 +249,90 @@ def test_relay_wall_model_is_mosaic_eq1_with_the_wall_as_a_fresnel_zone_scattere
         o == 3, base + 10 * np.log10(c_q ** 2) + 2 * relay - 10 * np.log10(a**4 * b**4 / ref4),
         base + 10 * np.log10(c_r * c_q) + relay - 10 * np.log10(l_d**2 * a**2 * b**2 / ref4))
     np.testing.assert_allclose(pts["snr_db"], expect, rtol=0, atol=1e-6)
+
+
+# -- the detector: Appendix A's curve model ----------------------------------------------
+
+DET_CURVED = DetectorTunnel(centerline=CURVED.centerline, x_range=(0.0, CURVED.x_end))
+
+
+def _reflection_foot(a, radar, gx, gy, d, side):
+    """x_s of the centerline point S whose normal, followed a distance d towards the
+    ghost's side, reaches the radar-to-ghost line (Appendix A, Eq. 19-22, written from
+    the geometry): R = S + side d (-m, 1) / sqrt(1 + m^2) with cross(R - O, G - O) = 0.
+    Found by scanning for sign changes between the radar and the ghost, then brentq."""
+    def f(x):
+        y = a[0] + a[1] * x + a[2] * x * x + a[3] * x ** 3
+        m = a[1] + 2 * a[2] * x + 3 * a[3] * x * x
+        k = side * d / math.sqrt(1 + m * m)
+        rx, ry = x - k * m, y + k
+        return (rx - radar.x) * (gy - radar.y) - (ry - radar.y) * (gx - radar.x)
+
+    xs = np.linspace(min(radar.x, gx), max(radar.x, gx), 4001)
+    fs = np.array([f(x) for x in xs])
+    roots = [brentq(f, xs[i], xs[i + 1], xtol=1e-13)
+             for i in np.flatnonzero(np.sign(fs[:-1]) != np.sign(fs[1:]))]
+    assert len(roots) == 1, roots
+    return roots[0]
+
+
+def test_curve_tangents_solve_eq23_as_a_plain_root_finder_does(rng):
+    model = build_model(DET_CURVED, Algorithm())
+    radar = DetectorRadar(0.0, 0.0, 5.1, 0.0)
+    a = DET_CURVED.centerline
+    G = 40
+    gx = rng.uniform(80.0, 340.0, G)
+    side = np.where(rng.random(G) < 0.5, 1.0, -1.0)
+    off = rng.uniform(4.5, 9.0, G)                             # beyond the lane edges
+    slope = cubic_slope(a, gx)
+    yc = cubic(a, gx)
+    gy = yc + side * off / np.sqrt(1 + slope ** 2)             # roughly off the centerline
+    d = rng.uniform(1.0, 4.4, G)             # sector mid-chord distances, short of the ghost
+    m_s, b_s, conv = curve_tangents(model, radar, gx, gy, d, side)
+    assert conv.all()
+    for i in range(G):
+        x_ref = _reflection_foot(a, radar, gx[i], gy[i], d[i], side[i])
+        m_ref = cubic_slope(a, x_ref)
+        assert m_s[i] == pytest.approx(m_ref, abs=1e-10)                    # Eq. 24
+        assert b_s[i] == pytest.approx(cubic(a, x_ref) - m_ref * x_ref, abs=1e-7)
+        # and Eq. 20-22 with it: the normal at S meets the radar-ghost line at R,
+        # |SR| = d, on the ghost's side
+        b1 = (gy[i] - radar.y) / (gx[i] - radar.x)
+        b0 = (radar.y * gx[i] - gy[i] * radar.x) / (gx[i] - radar.x)
+        ys = cubic(a, x_ref)
+        xr = (x_ref + m_ref * ys - m_ref * b0) / (b1 * m_ref + 1)           # Eq. 21
+        yr = b1 * xr + b0
+        assert math.hypot(xr - x_ref, yr - ys) == pytest.approx(d[i], abs=1e-8)
+        assert (xr - x_ref) + m_ref * (yr - ys) == pytest.approx(0.0, abs=1e-8)   # SR _|_ t
+        assert side[i] * (-(xr - x_ref) * m_ref + (yr - ys)) > 0
+
+
+def _ideal_frame(spec, vehicles):
+    radar = Radar(spec, RadarSpec(ideal=True), placement_pose(spec, "entrance"))
+    return radar, radar.frame(vehicles, 0.0).points
+
+
+def test_curve_model_moves_ghosts_where_the_segment_model_does():
+    """Appendix A's curved surface and Section 2.3's planes model one tunnel: on the
+    first frame (no anchors, so both pick by path loss, Eq. 15) they must correct the
+    same ghosts to within the segmentation's error budget (Eq. 4: E_c, E_p <= the 2 m
+    range resolution)."""
+    radar, pts = _ideal_frame(CURVED, traffic(CURVED, n=12, seed=3))
+    params = detector_params(CURVED, radar.pose)
+    xyz = np.column_stack([pts["x"], pts["y"], pts["v_d"]])
+    seg = detector.make("least_path_loss", params).process(xyz, 0.0)
+    cur = detector.make("curve_model", params).process(xyz, 0.0)
+    ghosts = seg.is_ghost & (pts["order"] >= 2)
+    assert ghosts.sum() >= 20
+    moved_seg = ghosts & np.isfinite(seg.corrected[:, 0])
+    moved_cur = ghosts & np.isfinite(cur.corrected[:, 0])
+    assert moved_seg.sum() >= 10
+    assert moved_cur.sum() >= 0.8 * moved_seg.sum()
+    both = moved_seg & moved_cur
+    gap = np.hypot(*(cur.corrected[both] - seg.corrected[both]).T)
+    assert np.median(gap) < 0.5 and np.quantile(gap, 0.9) < 2.0
+    # and they are corrections: moved back into the lanes, off the ghost's place
+    assert np.all(np.hypot(*(cur.corrected[moved_cur] - xyz[moved_cur, :2]).T) > 0.5)
+    in_lanes, _, _, _, _ = label_ghosts(detector.make("curve_model", params).model,
+                                        cur.corrected[moved_cur, 0], cur.corrected[moved_cur, 1])
+    assert not in_lanes.any()                  # every corrected ghost is inside the lanes
