@@ -15,7 +15,7 @@ import pytest
 from scipy.optimize import brentq
 
 import detector
-from detector import Algorithm, DetectorRadar, DetectorTunnel, build_model
+from detector import Algorithm, DetectorParams, DetectorRadar, DetectorTunnel, build_model
 from detector.correction import curve_tangents, label_ghosts
 from detector.model import cubic, cubic_slope
 from radar_model import Radar, RadarSpec, build_facets, placement_pose
@@ -336,3 +336,99 @@ def test_curve_model_moves_ghosts_where_the_segment_model_does():
     in_lanes, _, _, _, _ = label_ghosts(detector.make("curve_model", params).model,
                                         cur.corrected[moved_cur, 0], cur.corrected[moved_cur, 1])
     assert not in_lanes.any()                  # every corrected ghost is inside the lanes
+
+
+# -- the pipeline: anchors, inputs, the bridge -----------------------------------------
+
+
+@pytest.mark.parametrize("use_predictions", [False, True])
+def test_distance_anchors_are_the_last_tracks_or_their_predictions(use_predictions, monkeypatch):
+    """Eq. 16's anchors: the previous frame's confirmed tracks, or (use_predictions)
+    the constant-velocity prediction of each to this frame, x + vx dt, y + vy dt."""
+    import detector.pipeline as pipeline
+
+    seen = []
+    real = pipeline.select
+
+    def spy(*args, **kw):
+        seen.append(np.array(args[5], dtype=float).copy())
+        return real(*args, **kw)
+    monkeypatch.setattr(pipeline, "select", spy)
+    params = DetectorParams(algorithm=Algorithm(use_predictions=use_predictions))
+    det = detector.make("mmtunnel", params)
+    dt, v = 0.1, 20.0
+    last = None
+    for k in range(6):                       # one car at 20 m/s in the right lane
+        x = 100.0 + v * dt * k
+        last = det.process(np.array([[x, -2.0, v], [x + 0.4, -1.7, v]]), dt * k)
+    assert len(last.tracks) == 1
+    tr = last.tracks[0]
+    assert tr["vx"] == pytest.approx(v, rel=0.1)            # the filter has nearly settled
+    ghost = np.array([[130.0, -7.5, v]])      # outside the lanes: a ghost to correct
+    det.process(ghost, dt * 6)
+    anchors = seen[-1]
+    want = ([tr["x"] + tr["vx"] * dt, tr["y"] + tr["vy"] * dt] if use_predictions
+            else [tr["x"], tr["y"]])
+    np.testing.assert_allclose(anchors, [want], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", detector.METHODS)
+def test_process_does_not_mutate_its_input(method, rng):
+    det = detector.make(method, DetectorParams())
+    for k in range(4):
+        pts = np.column_stack([rng.uniform(50, 350, 60), rng.uniform(-8, 8, 60),
+                               rng.uniform(-25, 25, 60)])
+        pts[3] = [np.nan, 1.0, 2.0]
+        before = pts.copy()
+        flags = pts.flags.writeable
+        res = det.process(pts, 0.1 * k)
+        np.testing.assert_array_equal(pts, before)          # NaN compares equal here
+        assert pts.flags.writeable == flags
+        assert not np.shares_memory(res.corrected, pts)
+
+
+def test_bridge_calibration_is_what_the_detector_believes():
+    spec = CURVED
+    pose = placement_pose(spec, "entrance")
+    cal = {"radius_m": 0.3, "center_height_m": -0.2, "x": 1.5, "y": -0.4, "z": 0.25,
+           "yaw": 0.01}
+    p = detector_params(spec, pose, calibration=cal)
+    assert p.tunnel.radius_m == pytest.approx(spec.radius_m + 0.3, abs=1e-12)
+    assert p.tunnel.center_height_m == pytest.approx(spec.center_height_m - 0.2, abs=1e-12)
+    assert (p.radar.x, p.radar.y, p.radar.z, p.radar.yaw) == pytest.approx(
+        (pose.x + 1.5, pose.y - 0.4, pose.z + 0.25, pose.yaw + 0.01), abs=1e-12)
+    # what is not calibrated is the truth
+    assert p.tunnel.centerline == spec.centerline and p.tunnel.lanes == spec.lanes
+    assert p.tunnel.lane_width_m == spec.lane_width_m
+    assert p.tunnel.x_range == pytest.approx((0.0, spec.x_end), abs=1e-12)
+    with pytest.raises(ValueError, match=r"calibration: unknown keys \['radius'\]"):
+        detector_params(spec, pose, calibration={"radius": 0.1})
+
+
+def test_a_scenario_calibration_reaches_the_detector_at_run_time(monkeypatch):
+    """[detector.calibration] in a scenario: every method of the run is built with
+    the perturbed belief, and through the pose the radar publishes by."""
+    import twin.run
+    from twin.scenario import from_dict
+
+    made = []
+    real = detector.make
+
+    def spy(method, params=None):
+        made.append((method, params))
+        return real(method, params)
+    monkeypatch.setattr(twin.run.detector, "make", spy)
+    scn = from_dict({"name": "cal", "seed": 1, "duration_s": 0.3,
+                     "tunnel": {"preset": "straight"},
+                     "radar": {"placement": "entrance", "calibration": {"yaw": 0.002}},
+                     "traffic": {"vehicle": [{"vclass": "car", "speed_mps": 15.0}]},
+                     "detector": {"methods": ["ghost_removal", "mmtunnel"],
+                                  "calibration": {"radius_m": 0.2, "x": 0.5}}})
+    twin.run.run(scn)
+    assert [m for m, _ in made] == ["ghost_removal", "mmtunnel"]
+    pub = scn.published_pose
+    assert pub.yaw == pytest.approx(scn.radar_pose.yaw + 0.002, abs=1e-12)
+    for _, p in made:
+        assert p.tunnel.radius_m == pytest.approx(scn.tunnel.radius_m + 0.2, abs=1e-12)
+        assert p.radar.x == pytest.approx(pub.x + 0.5, abs=1e-12)
+        assert p.radar.yaw == pytest.approx(pub.yaw, abs=1e-12)

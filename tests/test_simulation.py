@@ -8,8 +8,8 @@ import libsumo
 import numpy as np
 import pytest
 
-from sumo_networks import (Demand, Flow, Incident, LaneClosure, SpeedLimit, cars, congestion,
-                           occlusion, public_dense, trucks)
+from sumo_networks import (Demand, Flow, Incident, LaneClosure, SpeedLimit, StopAndGo, cars,
+                           congestion, occlusion, public_dense, trucks)
 from sumo_networks.simulation import (VEHICLE_STATE_DTYPE, Simulation, SimulationError,
                                       navi_to_heading)
 
@@ -187,3 +187,35 @@ def test_incident_vehicle_stands_still(networks):
     assert (st["speed"] == 0).all()
     assert np.allclose(st["s"], 200.0 - 4.5 / 2, atol=0.05)
     assert (st["lane"] == 1).all()
+
+
+def test_stop_and_go_alternates_the_edge_speed_limit_at_run_time(networks):
+    """StopAndGo on the departure road: its lanes' speed limit follows the square wave
+    v(t) = low if ((t - begin) mod period) / period < duty else high, inside
+    [begin, end), and the free limit outside; the cars there follow it."""
+    low, high, period, begin, end, duty = 3.0, 15.0, 20.0, 10.0, 90.0, 0.5
+    ev = StopAndGo("departure", low, high, period, begin_s=begin, end_s=end, duty=duty)
+    demand = Demand(flows=(Flow("car", 1800.0),), events=(ev,))
+    free = networks["straight"].spec.speed_limit_mps
+    seen = {"low": [], "high": []}
+    with Simulation(networks["straight"], demand, seed=4, duration_s=100.0) as sim:
+        for t, st in sim.run():
+            t0 = round(t - sim.step_length, 9)          # the step's start sets its limit
+            if begin <= t0 < end:
+                phase = ((t0 - begin) % period) / period
+                want = low if phase < duty else high
+            else:
+                want = free
+            for lane in range(2):
+                assert libsumo.lane.getMaxSpeed(f"departure_{lane}") == pytest.approx(
+                    want, abs=1e-9), (t0, lane)
+            if begin + 20 <= t0 < end:
+                dep = st[st["s"] > 560]
+                phase = ((t0 - begin) % period) / period
+                if 0.35 <= phase < 0.5:              # late in a low phase
+                    seen["low"].extend(dep["speed"].tolist())
+                elif 0.85 <= phase:                  # late in a high phase
+                    seen["high"].extend(dep["speed"].tolist())
+    assert len(seen["low"]) > 20 and len(seen["high"]) > 20
+    assert max(seen["low"]) <= low * 1.2 + 0.5      # speedFactor up to ~20 % over
+    assert np.median(seen["high"]) > 2 * low * 1.2
