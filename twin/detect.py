@@ -8,10 +8,6 @@ non-finite x, y or v_d are dropped by the detector and counted.
 
 from __future__ import annotations
 
-import json
-import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +15,9 @@ import pandas as pd
 
 import detector
 from detector import DetectorParams
+
+from .rundir import (BlockWriter, FrameRecord, Region, corrections_table, detections_table,
+                     land, staging)
 
 REQUIRED = ("x", "y", "v_d")
 
@@ -65,82 +64,58 @@ def read_points(path: str | Path, frame_rate_hz: float = 10.0) -> pd.DataFrame:
     return df
 
 
-def run_method(points: pd.DataFrame, params: DetectorParams, method: str):
-    """Run ``method`` frame by frame. Returns (corrections, detections, dropped)."""
-    det = detector.make(method, params)
-    model = det.model
-    algo = params.algorithm
-    _, s_radar, _ = model.locate(np.array([params.radar.x]), np.array([params.radar.y]))
-    j = int(np.clip(model.locate(np.array([params.radar.x]), np.array([params.radar.y]))[0][0],
-                    0, model.n_segments - 1))
-    look = math.cos(params.radar.yaw - math.atan2(model.along[j, 1], model.along[j, 0]))
-    direction = 1.0 if look >= 0 else -1.0
+def run_methods(points: pd.DataFrame, params: DetectorParams, methods):
+    """Run every method frame by frame on the same points. Returns (corrections,
+    detections, dropped per method), the tables in the run directory's schema
+    (twin.rundir): ``point`` is the row of ``points``, and s, ds, in_region come from
+    the same rule as a twin run's (arc-length stations on the DetectorTunnel's
+    cubic, the sensing range and the portals)."""
+    dets = {m: detector.make(m, params) for m in methods}
+    region = Region.of_detector(params)
     frames = points["frame"].to_numpy()
     ts = points["t"].to_numpy(dtype=float)
     xyz = points[list(REQUIRED)].to_numpy(dtype=float)
     bounds = np.flatnonzero(np.diff(frames)) + 1
     starts = np.r_[0, bounds]
     ends = np.r_[bounds, len(frames)]
-    corr, dets, dropped = [], [], 0
+    records, dropped = [], dict.fromkeys(dets, 0)
     for a, b in zip(starts, ends):
         if b <= a:
             continue
-        res = det.process(xyz[a:b], float(ts[a]))
-        dropped += res.dropped
-        corr.append(pd.DataFrame({
-            "method": method, "frame": frames[a], "point": np.arange(a, b),
-            "is_ghost": res.is_ghost, "cx": res.corrected[:, 0], "cy": res.corrected[:, 1]}))
-        tr = res.tracks
-        if len(tr):
-            _, s, _ = model.locate(tr["x"], tr["y"])
-            ds = (s - s_radar[0]) * direction
-            dets.append(pd.DataFrame({
-                "method": method, "frame": frames[a], "t": ts[a], "track_id": tr["track_id"],
-                "x": tr["x"], "y": tr["y"], "vx": tr["vx"], "vy": tr["vy"], "s": s,
-                "in_region": (ds >= algo.sensing_m[0]) & (ds <= algo.sensing_m[1])}))
-    corrections = pd.concat(corr, ignore_index=True) if corr else pd.DataFrame(
-        columns=["method", "frame", "point", "is_ghost", "cx", "cy"])
-    detections = pd.concat(dets, ignore_index=True) if dets else pd.DataFrame(
-        {"method": pd.Series(dtype=str), "frame": pd.Series(dtype="int64"),
-         "t": pd.Series(dtype=float), "track_id": pd.Series(dtype="int64"),
-         **{c: pd.Series(dtype=float) for c in ("x", "y", "vx", "vy", "s")},
-         "in_region": pd.Series(dtype=bool)})
-    return corrections, detections, dropped
-
-
-def write_atomic(df: pd.DataFrame, path: Path) -> None:
-    """Write parquet to a temporary file beside ``path``, then rename it into place."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
-        df.to_parquet(tmp, index=False)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        results = {m: det.process(xyz[a:b], float(ts[a])) for m, det in dets.items()}
+        for m, res in results.items():
+            dropped[m] += res.dropped
+        records.append(FrameRecord(frame=int(frames[a]), t=float(ts[a]), first_point=int(a),
+                                   results=results))
+    return corrections_table(records), detections_table(records, region), dropped
 
 
 def detect_log(points_path, params: DetectorParams, methods, out_dir) -> dict:
-    """The ``tunnel-twin detect`` job: read, run every method, write the two tables
-    and a small summary.json. Returns the summary."""
+    """The ``tunnel-twin detect`` job: read, run every method, write corrections.parquet,
+    detections.parquet and a small summary.json, landed like a run directory
+    (twin.rundir.land: summary.json last; if anything fails, ``out_dir`` is left as
+    it was). Returns the summary."""
     points = read_points(points_path)
     for m in methods:
         if m not in detector.METHODS:
             detector.make(m, params)  # raises the clear error
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    allc, alld, summary = [], [], {"points": int(len(points)),
-                                   "frames": int(points["frame"].nunique()), "methods": {}}
+    methods = list(dict.fromkeys(methods))
+    corrections, detections, dropped = run_methods(points, params, methods)
+    summary = {"points": int(len(points)), "frames": int(points["frame"].nunique()),
+               "methods": {}}
     for m in methods:
-        c, d, dropped = run_method(points, params, m)
-        allc.append(c)
-        alld.append(d)
-        summary["methods"][m] = {"dropped_non_finite": int(dropped),
+        c = corrections[corrections["method"] == m]
+        d = detections[detections["method"] == m]
+        summary["methods"][m] = {"dropped_non_finite": int(dropped[m]),
                                  "ghosts": int(c["is_ghost"].sum()),
                                  "tracks": int(d["track_id"].nunique()) if len(d) else 0}
-    write_atomic(pd.concat(allc, ignore_index=True), out / "corrections.parquet")
-    write_atomic(pd.concat(alld, ignore_index=True), out / "detections.parquet")
-    tmp = out / ".summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2))
-    tmp.replace(out / "summary.json")
+    out = Path(out_dir)
+    with staging(out) as tmp:
+        writer = BlockWriter(tmp)
+        try:
+            writer.write("corrections", corrections)
+            writer.write("detections", detections)
+        finally:
+            writer.close()
+        land(tmp, out, ("corrections", "detections"), summary)
     return summary
