@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
+import shutil
 import time
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -13,7 +17,8 @@ from scipy.optimize import linear_sum_assignment
 
 from sumo_networks.simulation import Simulation
 from twin import cli
-from twin.run import load_run, run, write_run
+from twin.run import load_run, run
+from twin.rundir import SCHEMAS, SUMMARY_KEYS, TABLES
 from twin.scenario import ScenarioError, from_dict, load
 from twin.scoring import add_ghost_counts, ghost_counts, ghost_in_box, match_frame, score_method
 from twin.suite import check_expect, run_suite
@@ -177,32 +182,122 @@ def test_end_to_end_summary_agrees_with_the_parquet_files(e2e_run):
     # the plugin is the ghost_removal baseline: identical figures
     assert s["methods"]["GhostRemovalPlugin"]["tp"] == s["methods"]["ghost_removal"]["tp"]
     assert s["methods"]["mmtunnel"]["recall"] > 0.8          # two vehicles, clear view
+    # the files are the contract: its columns and types, its summary keys
+    import pyarrow.parquet as pq
+
+    for n in TABLES:
+        assert pq.read_schema(out / f"{n}.parquet").equals(SCHEMAS[n]), n
+    assert set(SUMMARY_KEYS) <= set(s)
     # the region rule is visible in the files
     assert {"s", "in_region"} <= set(dets.columns)
     assert (truth.loc[truth["in_region"], "ds"].between(50, 350)).all()
 
 
-def test_run_directory_is_written_atomically(tmp_path, monkeypatch, e2e_run):
-    out, _ = e2e_run
-    _, truth, points, corr, dets = load_run(out)
-    target = tmp_path / "run"
-    write_run(target, {"truth": truth}, {"ok": 1})
-    assert (target / "summary.json").exists()
-    calls = {"n": 0}
-    real = pd.DataFrame.to_parquet
+# -- the run directory is written atomically (the real writer of run()) -------------------
 
-    def flaky(self, *a, **k):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            raise OSError("disk full")
-        return real(self, *a, **k)
+SMALL = BASE | {"detector": {"methods": ["raw"]}}
 
-    monkeypatch.setattr(pd.DataFrame, "to_parquet", flaky)
-    with pytest.raises(OSError, match="disk full"):
-        write_run(target, {"truth": truth, "points": points}, {"ok": 2})
-    # the old complete run is still there, nothing half-written landed
-    assert json.loads((target / "summary.json").read_text()) == {"ok": 1}
-    assert sorted(p.name for p in target.iterdir()) == ["summary.json", "truth.parquet"]
+
+def digests(folder: Path) -> dict[str, str]:
+    """sha256 of every file directly in ``folder`` (staging folders are not files)."""
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def assert_lands_atomically(monkeypatch, tmp_path, write_old, write_new, files, load=None):
+    """Over a copy of the folder ``write_old`` made, run ``write_new`` and kill it just
+    before its 1st, 2nd, ... rename into the folder, until it gets through. After
+    every kill, the folder holds either no summary.json (and ``load`` refuses it) or
+    one whole run: every file of ``files`` and all from the same run, old or new."""
+    import twin.rundir as rundir
+
+    first = tmp_path / "old"
+    write_old(first)
+    old = digests(first)
+    assert set(old) == set(files)
+    real = os.replace
+    for k in range(1, len(files) + 2):
+        out = tmp_path / f"kill{k}"
+        shutil.copytree(first, out)
+        moved, renames = {}, []
+
+        def replace(src, dst, out=out, k=k, moved=moved, renames=renames):
+            if Path(dst).parent == out:
+                renames.append(Path(dst).name)
+                if len(renames) == k:
+                    raise OSError(f"killed before rename {k}")
+                moved[Path(dst).name] = hashlib.sha256(Path(src).read_bytes()).hexdigest()
+            real(src, dst)
+
+        monkeypatch.setattr(rundir.os, "replace", replace)
+        try:
+            write_new(out)
+            killed = False
+        except OSError as exc:
+            assert str(exc) == f"killed before rename {k}"
+            killed = True
+        finally:
+            monkeypatch.setattr(rundir.os, "replace", real)
+        assert [p.name for p in out.iterdir() if not p.is_file()] == []   # no staging left
+        now = digests(out)
+        whose = {f: "old" if h == old.get(f) else "new" if h == moved.get(f) else "?"
+                 for f, h in now.items()}
+        assert "?" not in whose.values(), (k, whose)
+        if "summary.json" in now:
+            assert set(now) == set(files) and len(set(whose.values())) == 1, (k, whose)
+        elif load is not None:
+            with pytest.raises(ValueError, match="no summary.json"):
+                load(out)
+        if not killed:
+            break
+    assert k == len(files) + 1 and set(whose.values()) == {"new"}, (k, whose)
+    assert all(moved[f] != old[f] for f in files)        # the two runs differ in every file
+
+
+def test_landing_is_atomic_at_every_rename(tmp_path, monkeypatch):
+    """A run killed before any rename of its landing never leaves a folder that looks
+    complete but mixes runs (summary.json must land last, the old one go first)."""
+    a = from_dict(SMALL | {"name": "a", "duration_s": 4.0})
+    b = from_dict(SMALL | {"name": "b", "duration_s": 5.0, "seed": 2})
+    assert_lands_atomically(monkeypatch, tmp_path, lambda d: run(a, d), lambda d: run(b, d),
+                            ["summary.json", *(f"{n}.parquet" for n in TABLES)], load_run)
+
+
+@pytest.mark.parametrize("where", ["writer", "loop"])
+def test_a_run_killed_between_blocks_leaves_the_previous_run_intact(tmp_path, monkeypatch,
+                                                                    where):
+    """Killed after its first block of frames is written (by the block writer itself,
+    or by the loop), a run changes nothing in the folder: the previous complete run
+    is there, file for file, and no staging folder is left."""
+    import twin.rundir as rundir
+    import twin.run as twin_run
+
+    out = tmp_path / "run"
+    run(from_dict(SMALL | {"duration_s": 4.0}), out)
+    before = digests(out)
+    written = []
+    real_write, real_frame = rundir.BlockWriter.write, twin_run.Radar.frame
+
+    def write(self, name, df):
+        if where == "writer" and len(written) == len(TABLES):
+            raise OSError("killed between blocks")
+        written.append(name)
+        real_write(self, name, df)
+
+    def frame(self, st, t):
+        if t > 1.55:                                       # frame 15: block 2 of 10 frames
+            raise OSError("killed between blocks")
+        return real_frame(self, st, t)
+
+    monkeypatch.setattr(rundir.BlockWriter, "write", write)
+    monkeypatch.setattr(twin_run.Radar, "frame", frame)
+    with pytest.raises(OSError, match="killed between blocks"):
+        run(from_dict(SMALL | {"duration_s": 5.0, "seed": 2}), out, chunk_frames=10)
+    assert written == list(TABLES)                         # block 1 was written whole
+    assert digests(out) == before
+    assert sorted(p.name for p in out.iterdir()) == sorted(before)
+    assert Simulation._active is None                      # and SUMO was shut down
+    assert load_run(out)[0]["duration_s"] == 4.0
 
 
 def test_plots_are_written(e2e_run):

@@ -16,10 +16,13 @@ import pandas as pd
 import detector
 from detector import DetectorParams
 
-from .rundir import (BlockWriter, FrameRecord, Region, corrections_table, detections_table,
-                     land, staging)
+from .rundir import (BlockWriter, FrameRecord, Region, check_target, corrections_table,
+                     detections_table, land, staging)
 
 REQUIRED = ("x", "y", "v_d")
+
+#: what ``tunnel-twin detect`` writes, beside its summary.json
+TABLES_OF_DETECT = ("corrections", "detections")
 
 
 def read_points(path: str | Path, frame_rate_hz: float = 10.0) -> pd.DataFrame:
@@ -100,6 +103,8 @@ def detect_log(points_path, params: DetectorParams, methods, out_dir) -> dict:
         if m not in detector.METHODS:
             detector.make(m, params)  # raises the clear error
     methods = list(dict.fromkeys(methods))
+    out = Path(out_dir)
+    check_target(out, TABLES_OF_DETECT)
     corrections, detections, dropped = run_methods(points, params, methods)
     summary = {"points": int(len(points)), "frames": int(points["frame"].nunique()),
                "methods": {}}
@@ -109,7 +114,6 @@ def detect_log(points_path, params: DetectorParams, methods, out_dir) -> dict:
         summary["methods"][m] = {"dropped_non_finite": int(dropped[m]),
                                  "ghosts": int(c["is_ghost"].sum()),
                                  "tracks": int(d["track_id"].nunique()) if len(d) else 0}
-    out = Path(out_dir)
     with staging(out) as tmp:
         writer = BlockWriter(tmp)
         try:
@@ -117,5 +121,5 @@ def detect_log(points_path, params: DetectorParams, methods, out_dir) -> dict:
             writer.write("detections", detections)
         finally:
             writer.close()
-        land(tmp, out, ("corrections", "detections"), summary)
+        land(tmp, out, TABLES_OF_DETECT, summary)
     return summary

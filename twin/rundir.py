@@ -10,11 +10,12 @@ Atomicity. Everything is written into a staging folder inside the target
 (:func:`staging`, same filesystem) and moved into place by :func:`land`: the old
 summary.json is removed first, then the tables are renamed in, summary.json
 last. So a folder with a summary.json is complete and all its files come from
-one run. A run that fails before landing (an exception, a kill between blocks)
-changes nothing in the target: the previous complete run stays intact, file for
-file (a hard kill may leave an empty-named ``.writing-*`` staging folder
-behind, never a table). Only a crash between the renames of one landing leaves
-a folder without summary.json, which :func:`load_run` refuses.
+one run (landing refuses a folder holding other tables of the contract). A run
+that fails before landing (an exception, a kill between blocks) changes
+nothing in the target: the previous complete run stays intact, file for file
+(a hard kill, SIGKILL, may leave its ``.writing-*`` staging folder behind, never
+a file outside it). Only a crash between the renames of one landing leaves a
+folder without summary.json, which :func:`load_run` refuses.
 """
 
 from __future__ import annotations
@@ -351,19 +352,26 @@ def staging(out: Path | None) -> Iterator[Path]:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def check_target(out: Path, names: Sequence[str]) -> None:
+    """Refuse (ValueError) to land ``names`` where other tables of the contract lie:
+    they would stand beside the new summary.json as if from the same run."""
+    other = [f"{n}.parquet" for n in TABLES
+             if n not in names and (Path(out) / f"{n}.parquet").exists()]
+    if other:
+        raise ValueError(f"{out} holds {', '.join(other)} of another run; write to another "
+                         f"folder")
+
+
 def land(tmp: Path, out: Path, names: Sequence[str], summary: dict) -> None:
-    """Move the finished tables ``names`` from ``tmp`` into ``out``, summary.json
-    last: the old summary.json goes first, then any table of the contract this
-    landing does not bring (so nothing stale stays beside the new summary), then
-    the new tables, then the new summary. A folder with a summary.json is complete."""
+    """Move the finished tables ``names`` from ``tmp`` into ``out``, summary.json last:
+    the old summary.json goes first, then the tables are renamed in one by one, then
+    the new summary. A folder with a summary.json is complete and holds one run."""
     tmp, out = Path(tmp), Path(out)
+    check_target(out, names)
     (tmp / SUMMARY).write_text(json.dumps(summary, indent=2, allow_nan=False))
     stale = out / SUMMARY
     if stale.exists():
         stale.unlink()
-    for name in TABLES:
-        if name not in names and (out / f"{name}.parquet").exists():
-            (out / f"{name}.parquet").unlink()
     for name in names:
         os.replace(tmp / f"{name}.parquet", out / f"{name}.parquet")
     os.replace(tmp / SUMMARY, out / SUMMARY)
