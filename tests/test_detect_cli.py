@@ -12,9 +12,13 @@ import pytest
 from radar_model import Radar, RadarSpec, placement_pose
 from sumo_networks import preset
 from twin import cli
-from twin.detect import read_points
+from twin.bridge import detector_params
+from twin.detect import detect_log, read_points
+from twin.run import load_run, run
+from twin.scenario import from_dict
 
 from test_radar import states, vehicle
+from test_twin import assert_lands_atomically
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +62,7 @@ def test_detect_writes_the_design_schema(log, tmp_path, name, capsys):
     dets = pd.read_parquet(out / "detections.parquet")
     assert list(corr.columns) == ["method", "frame", "point", "is_ghost", "cx", "cy"]
     assert list(dets.columns) == ["method", "frame", "t", "track_id", "x", "y", "vx", "vy",
-                                  "s", "in_region"]
+                                  "s", "ds", "in_region"]
     assert len(corr) == 2 * len(df)
     assert set(corr["method"]) == {"mmtunnel", "raw"}
     mm = dets[dets["method"] == "mmtunnel"]
@@ -108,3 +112,68 @@ def test_detect_drops_and_counts_nan_rows(log, tmp_path):
     assert summary["methods"]["mmtunnel"]["dropped_non_finite"] == 2
     corr = pd.read_parquet(out / "corrections.parquet")
     assert corr.loc[corr["point"].isin([5, 50]), "cx"].isna().all()
+
+
+# -- detect and run: one in-region rule, one landing ----------------------------------------
+
+#: a curved tunnel short enough that the radar's 50-350 m pass its exit portal (260 m)
+PORTAL = {"name": "portal", "seed": 3, "duration_s": 24.0,
+          "tunnel": {"preset": "curved", "length_m": 260.0},
+          "radar": {"placement": "entrance"},
+          "traffic": {"vehicle": [
+              {"vclass": "car", "lane": 0, "speed_mps": 16.0, "depart_station_m": 120.0},
+              {"vclass": "box_truck", "lane": 1, "speed_mps": 14.0, "depart_station_m": 90.0}],
+              "flow": [{"vclass": "car", "per_hour": 600.0}]},
+          "detector": {"methods": ["raw", "mmtunnel"]}}
+
+
+def test_detect_and_run_give_the_same_in_region(tmp_path):
+    """A run's points fed to detect with the run's own DetectorParams: the same tracks
+    get the same station, ds and in_region, on a curved tunnel and past a portal."""
+    import detector
+
+    scn = from_dict(PORTAL)
+    run(scn, tmp_path / "run")
+    _, _, _, _, ran = load_run(tmp_path / "run")
+    params = detector_params(scn.tunnel, scn.published_pose, scn.algorithm, scn.calibration)
+    detect_log(tmp_path / "run" / "points.parquet", params, ["raw", "mmtunnel"], tmp_path / "det")
+    got = pd.read_parquet(tmp_path / "det" / "detections.parquet")
+    same = ["method", "frame", "t", "track_id", "x", "y", "vx", "vy"]
+    pd.testing.assert_frame_equal(got[same], ran[same])            # the same tracks
+    assert (got["in_region"] == ran["in_region"]).all()
+    np.testing.assert_allclose(got["s"], ran["s"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got["ds"], ran["ds"], rtol=0, atol=1e-9)
+    # the cases are there: tracks past the exit portal within 50-350 m (out of the
+    # region), and on the curve chord stations (the detector model's) 0.1 m off arc length
+    lo, hi = scn.algorithm.sensing_m
+    past = (ran["s"] > scn.tunnel.length_m) & ran["ds"].between(lo, hi)
+    assert past.sum() >= 50 and not ran.loc[past, "in_region"].any()
+    _, chord, _ = detector.make("raw", params).model.locate(ran["x"].to_numpy(),
+                                                            ran["y"].to_numpy())
+    inside = ran["s"].between(0, scn.tunnel.length_m)
+    assert np.abs(chord - ran["s"].to_numpy())[inside].max() > 0.1
+
+
+def test_detect_lands_atomically_like_a_run(log, tmp_path, monkeypatch):
+    """detect lands its tables and summary.json through the run's landing."""
+    from detector import DetectorParams, DetectorRadar
+    from twin.bridge import detector_tunnel
+
+    d, _ = log
+    params = DetectorParams(detector_tunnel(preset("straight")), DetectorRadar(0.0, 0.0, 5.1, 0.0))
+    assert_lands_atomically(
+        monkeypatch, tmp_path,
+        lambda o: detect_log(d / "points.parquet", params, ["raw"], o),
+        lambda o: detect_log(d / "points.parquet", params, ["raw", "mmtunnel"], o),
+        ["summary.json", "corrections.parquet", "detections.parquet"])
+
+
+def test_detect_will_not_land_beside_another_runs_tables(log, tmp_path):
+    d, _ = log
+    out = tmp_path / "out"
+    out.mkdir()
+    pd.DataFrame({"frame": [0]}).to_parquet(out / "truth.parquet")
+    with pytest.raises(SystemExit, match=r"holds truth\.parquet of another run"):
+        cli.main(["detect", str(d / "points.parquet"), "--tunnel", "straight", "--radar",
+                  str(d / "radar.toml"), "--out", str(out), "--quiet"])
+    assert sorted(p.name for p in out.iterdir()) == ["truth.parquet"]
