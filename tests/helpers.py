@@ -1,10 +1,16 @@
-"""Helpers shared by the tests: vehicle states at road-frame positions."""
+"""Helpers shared by the tests: vehicle states at road-frame positions, the check
+that a run directory lands atomically."""
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import shutil
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from sumo_networks import geometry
 from sumo_networks.simulation import VEHICLE_STATE_DTYPE
@@ -36,3 +42,59 @@ def traffic(spec, n=12, seed=0):
     s = np.sort(rng.uniform(60, 340, n))
     return states(*(vehicle(f"v{i}", classes[i % 6], spec, float(s[i]), [-2.0, 2.0][i % 2])
                     for i in range(n)))
+
+
+def digests(folder: Path) -> dict[str, str]:
+    """sha256 of every file directly in ``folder`` (staging folders are not files)."""
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def assert_lands_atomically(monkeypatch, tmp_path, write_old, write_new, files, load=None):
+    """Over a copy of the folder ``write_old`` made, run ``write_new`` and kill it just
+    before its 1st, 2nd, ... rename into the folder, until it gets through. After
+    every kill, the folder holds either no summary.json (and ``load`` refuses it) or
+    one whole run: every file of ``files`` and all from the same run, old or new."""
+    import twin.rundir as rundir
+
+    first = tmp_path / "old"
+    write_old(first)
+    old = digests(first)
+    assert set(old) == set(files)
+    real = os.replace
+    for k in range(1, len(files) + 2):
+        out = tmp_path / f"kill{k}"
+        shutil.copytree(first, out)
+        moved, renames = {}, []
+
+        def replace(src, dst, out=out, k=k, moved=moved, renames=renames):
+            if Path(dst).parent == out:
+                renames.append(Path(dst).name)
+                if len(renames) == k:
+                    raise OSError(f"killed before rename {k}")
+                moved[Path(dst).name] = hashlib.sha256(Path(src).read_bytes()).hexdigest()
+            real(src, dst)
+
+        monkeypatch.setattr(rundir.os, "replace", replace)
+        try:
+            write_new(out)
+            killed = False
+        except OSError as exc:
+            assert str(exc) == f"killed before rename {k}"
+            killed = True
+        finally:
+            monkeypatch.setattr(rundir.os, "replace", real)
+        assert [p.name for p in out.iterdir() if not p.is_file()] == []   # no staging left
+        now = digests(out)
+        whose = {f: "old" if h == old.get(f) else "new" if h == moved.get(f) else "?"
+                 for f, h in now.items()}
+        assert "?" not in whose.values(), (k, whose)
+        if "summary.json" in now:
+            assert set(now) == set(files) and len(set(whose.values())) == 1, (k, whose)
+        elif load is not None:
+            with pytest.raises(ValueError, match="no summary.json"):
+                load(out)
+        if not killed:
+            break
+    assert k == len(files) + 1 and set(whose.values()) == {"new"}, (k, whose)
+    assert all(moved[f] != old[f] for f in files)        # the two runs differ in every file
