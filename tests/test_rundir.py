@@ -113,3 +113,21 @@ def test_load_run_refuses_an_incomplete_folder(tmp_path):
     with pytest.raises(ValueError, match=r"no truth.parquet, points.parquet, corrections.parquet, "
                                          r"detections.parquet"):
         load_run(tmp_path)
+
+
+def test_the_data_contract_page_lists_every_column_and_summary_key():
+    """docs/data-contract.md is what users read: every column of every table (in
+    order) and every summary.json key must be on it."""
+    import re
+    from pathlib import Path
+
+    from twin.rundir import SCHEMAS, SUMMARY_KEYS
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "data-contract.md").read_text()
+    for name, schema in SCHEMAS.items():
+        section = text.split(f"### {name}.parquet", 1)[1].split("###", 1)[0]
+        listed = re.findall(r"^\| (\w+) \|", section, flags=re.M)
+        assert listed[1:] == schema.names, name          # listed[0] is the header
+    summary = text.split("### summary.json", 1)[1]
+    for key in SUMMARY_KEYS:
+        assert f"`{key}`" in summary, key
