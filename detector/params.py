@@ -17,19 +17,45 @@ from dataclasses import dataclass, field
 import tomli_w
 
 
-def _hint(name, allowed) -> str:
-    close = difflib.get_close_matches(name, list(allowed), n=1, cutoff=0.5)
+# -- "did you mean" and dataclasses from TOML tables -----------------------------------
+# The detector's own copy of sumo_networks/spec.py's (the detector imports nothing
+# from the other packages); tests/test_helper_copies.py checks the two agree:
+# same messages, same objects, same errors. Change both or neither.
+
+#: difflib similarity ratio (0-1) an allowed name needs to be offered as the hint;
+#: 0.5: an edit of about half the letters (assumption: beyond that a hint misleads).
+HINT_CUTOFF = 0.5
+#: The same for a value from a short list of names (methods, placements): difflib's
+#: default 0.6.
+NAME_HINT_CUTOFF = 0.6
+
+
+def nearest_name(name: str, allowed, cutoff: float = HINT_CUTOFF) -> str:
+    """A hint ``" (did you mean 'x'?)"`` naming the closest allowed name (difflib
+    ratio >= ``cutoff``), or ``""``."""
+    close = difflib.get_close_matches(name, list(allowed), n=1, cutoff=cutoff)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
-def _from_dict(cls, table: dict, where: str):
-    names = [f.name for f in dataclasses.fields(cls)]
+def check_keys(table, allowed, where: str, cutoff: float = HINT_CUTOFF) -> None:
+    """ValueError naming the first key of ``table`` not in ``allowed``, the nearest
+    allowed one and all of them: ``[where] unknown key 'k' (did you mean ...); allowed: ...``."""
+    allowed = list(allowed)
     for key in table:
-        if key not in names:
-            raise ValueError(f"[{where}] unknown key {key!r}{_hint(key, names)}; "
-                             f"allowed: {', '.join(names)}")
-    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
-    return cls(**kw)
+        if key not in allowed:
+            raise ValueError(f"[{where}] unknown key {key!r}{nearest_name(key, allowed, cutoff)}; "
+                             f"allowed: {', '.join(allowed)}")
+
+
+def from_table(cls, table: dict, where: str, required=(), cutoff: float = HINT_CUTOFF):
+    """A frozen dataclass ``cls`` from a TOML/dict table: unknown keys are a ValueError
+    (:func:`check_keys`), so is a missing ``required`` key; lists become tuples
+    (TOML has no tuples); the rest is ``cls``'s own validation."""
+    check_keys(table, [f.name for f in dataclasses.fields(cls)], where, cutoff)
+    for key in required:
+        if key not in table:
+            raise ValueError(f"[{where}] missing required key {key!r}")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in table.items()})
 
 
 def _positive(obj, *names):
@@ -104,7 +130,7 @@ class DetectorTunnel:
 
     @classmethod
     def from_dict(cls, table: dict, where: str = "tunnel") -> "DetectorTunnel":
-        return _from_dict(cls, table, where)
+        return from_table(cls, table, where)
 
 
 @dataclass(frozen=True)
@@ -127,7 +153,7 @@ class DetectorRadar:
 
     @classmethod
     def from_dict(cls, table: dict, where: str = "radar") -> "DetectorRadar":
-        return _from_dict(cls, table, where)
+        return from_table(cls, table, where)
 
 
 #: Algorithm.centre: how a cluster's position is computed from its points.
@@ -202,7 +228,7 @@ class Algorithm:
                 raise ValueError(f"Algorithm.{name} must be an integer >= 1, got {v!r}")
         if self.centre not in CENTRES:
             raise ValueError(f"Algorithm.centre must be one of {', '.join(CENTRES)}, got "
-                             f"{self.centre!r}{_hint(str(self.centre), CENTRES)}")
+                             f"{self.centre!r}{nearest_name(str(self.centre), CENTRES)}")
         sm = tuple(float(v) for v in self.sensing_m)
         if len(sm) != 2 or not 0 <= sm[0] < sm[1]:
             raise ValueError("Algorithm.sensing_m must be (near, far) with 0 <= near < far")
@@ -216,7 +242,7 @@ class Algorithm:
 
     @classmethod
     def from_dict(cls, table: dict, where: str = "algorithm") -> "Algorithm":
-        return _from_dict(cls, table, where)
+        return from_table(cls, table, where)
 
 
 @dataclass(frozen=True)
@@ -233,10 +259,11 @@ class DetectorParams:
 
     @classmethod
     def from_dict(cls, table: dict) -> "DetectorParams":
+        tables = ("tunnel", "radar", "algorithm")
         for key in table:
-            if key not in ("tunnel", "radar", "algorithm"):
-                raise ValueError(f"unknown table [{key}]{_hint(key, ['tunnel', 'radar', 'algorithm'])}; "
-                                 "allowed: tunnel, radar, algorithm")
+            if key not in tables:
+                raise ValueError(f"unknown table [{key}]{nearest_name(key, tables)}; "
+                                 f"allowed: {', '.join(tables)}")
         return cls(DetectorTunnel.from_dict(table.get("tunnel", {})),
                    DetectorRadar.from_dict(table.get("radar", {})),
                    Algorithm.from_dict(table.get("algorithm", {})))

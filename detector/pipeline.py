@@ -24,7 +24,7 @@ import numpy as np
 from .clustering import cluster_centres, dbscan, scaled_features
 from .correction import candidates, curve_tangents, label_ghosts, select
 from .model import TunnelModel, build_model
-from .params import DetectorParams
+from .params import NAME_HINT_CUTOFF, DetectorParams, nearest_name
 from .tracking import TRACK_DTYPE, Tracker
 
 METHODS = ("raw", "ghost_removal", "least_distance", "least_path_loss", "curve_model",
@@ -56,10 +56,8 @@ class Detector:
 
     def __init__(self, method: str, params: DetectorParams, model: TunnelModel | None = None):
         if method not in METHODS:
-            import difflib
-            close = difflib.get_close_matches(method, METHODS, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ValueError(f"unknown detector method {method!r}{hint}; allowed: "
+            raise ValueError(f"unknown detector method {method!r}"
+                             f"{nearest_name(method, METHODS, NAME_HINT_CUTOFF)}; allowed: "
                              f"{', '.join(METHODS)}")
         self.method, self.params = method, params
         self.model = model if model is not None else build_model(params.tunnel, params.algorithm)

@@ -14,8 +14,12 @@ reflection counts only when Q lies inside its facet.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from .constants import (BISECT_EXTRA_STEPS, PARALLEL_GUARD, PREFILTER_FRAMES,
+                        PREFILTER_MARGIN_M, ROAD_SEGMENT_ITERATIONS)
 from .surface import Facets
 
 
@@ -41,10 +45,10 @@ def specular_points(radar: np.ndarray, points: np.ndarray, facets: Facets,
     cross-section (lateral n along its left vector, height z) the specular point
     is the 2D image-method point on the sector's chord line, and along the segment
     it sits at the fraction t = h_R / (h_R + h_P) of the way from radar to
-    scatterer (h = distances to the plane). The segment of each (scatterer,
-    sector) is found by iteration from the one midway, moving to the segment that
-    holds the specular point (searchsorted), until it stays. Road facets (sector
-    -1) are tested in 3D.
+    scatterer (h = distances to the plane). In a segmented (curved) tunnel the
+    (scatterer, sector) pairs are prefiltered in a few segment frames and each
+    candidate's segment, the one that holds its own specular point, is found by
+    bisection (:func:`_search_curved`). Road facets (sector -1) are tested in 3D.
 
     Args:
         radar: (3,) radar position; points: (P, 3) scatterers, tunnel frame, m.
@@ -58,66 +62,103 @@ def specular_points(radar: np.ndarray, points: np.ndarray, facets: Facets,
     n_seg = len(facets.seg_start_s) - 1
     if P == 0:
         return _empty()
-    edges = facets.seg_start_s
-    vn, vz = facets.vertex_n, facets.vertex_z
-    en, ez = vn[1:] - vn[:-1], vz[1:] - vz[:-1]
-    chord = np.hypot(en, ez)
-    en, ez = en / chord, ez / chord
-    hc = _centre_height(vn, vz)
-    nu_n, nu_z = ez, -en                        # chord normal; orient into the tunnel
-    flip = nu_n * (0.0 - vn[:-1]) + nu_z * (hc - vz[:-1]) < 0
-    nu_n, nu_z = np.where(flip, -nu_n, nu_n), np.where(flip, -nu_z, nu_z)
-    d = nu_n * vn[:-1] + nu_z * vz[:-1]         # (N,)
-    # along/lateral coordinates of radar and points in every segment's frame
-    o, ta, m = facets.seg_origin, facets.seg_along, facets.seg_left        # (M, 2)
-    dr = radar[:2] - o
-    ra_all = dr[:, 0] * ta[:, 0] + dr[:, 1] * ta[:, 1]                    # (M,)
-    rn_all = dr[:, 0] * m[:, 0] + dr[:, 1] * m[:, 1]
-    dpx = points[:, 0, None] - o[None, :, 0]
-    dpy = points[:, 1, None] - o[None, :, 1]
-    pa_all = dpx * ta[None, :, 0] + dpy * ta[None, :, 1]                  # (P, M)
-    pn_all = dpx * m[None, :, 0] + dpy * m[None, :, 1]
-    seg_len = np.diff(edges)
-    vn0, vz0 = vn[:-1], vz[:-1]
-    rz = radar[2]
-    pz_col = points[:, 2][:, None]
-    rows = np.arange(P)
-
-    wr0 = -(vn0 * en + vz0 * ez)               # (N,) parts of w that do not depend on R, P
-    dz_e = (pz_col - rz) * ez                   # (P, N)
-
-    def section(sg, w_only: bool = False):
-        """Dense (P, N): plane distances, t, chord coordinate w and along-segment
-        coordinate u of Q, each point seen in the frame of its segment sg[p]."""
-        rn = rn_all[sg][:, None]
-        pn = pn_all[rows, sg][:, None]
-        h_r = nu_n * rn + (nu_z * rz - d)
-        h_p = nu_n * pn + (nu_z * pz_col - d)
-        tt = h_r / (h_r + h_p)
-        # Q = R + t (P' - R) in the section; along the chord, w = (R - V).e + t (P - R).e
-        # since the image P' - P is along the normal
-        w = (rn * en + (rz * ez + wr0)) + tt * ((pn - rn) * en + dz_e)
-        if w_only:
-            return w
-        ra, pa = ra_all[sg][:, None], pa_all[rows, sg][:, None]
-        return h_r, h_p, tt, w, ra + tt * (pa - ra)
-
+    sec = _Sections.of(radar, points, facets)
     with np.errstate(divide="ignore", invalid="ignore"):
         if n_seg == 1:
-            h_r, h_p, tt, w, u = section(np.zeros(P, dtype=np.intp))
-            ok = ((h_r > 0) & (h_p > 0) & (w >= 0) & (w <= chord) & (u >= 0)
-                  & (u <= seg_len[0]))
+            h_r, h_p, tt, w, u = sec.section(np.zeros(P, dtype=np.intp))
+            ok = ((h_r > 0) & (h_p > 0) & (w >= 0) & (w <= sec.chord) & (u >= 0)
+                  & (u <= sec.seg_len[0]))
             ip, isec = np.nonzero(ok)
             f = isec
-            wf = w[ok] / chord[isec]
+            wf = w[ok] / sec.chord[isec]
         else:
-            ip, isec, f, wf = _search_curved(
-                section, points, radar_station, point_station, edges, seg_len, ra_all,
-                rn_all, pa_all, pn_all, nu_n, nu_z, d, rz, vn0, vz0, en, ez, chord)
+            ip, isec, f, wf = _search_curved(sec, radar_station, point_station)
     if (facets.sector < 0).any():  # road facets, one per segment: 3D test
         rip, rf, rwf = _road_pairs(radar, points, facets, point_station, radar_station)
         ip, f, wf = np.concatenate([ip, rip]), np.concatenate([f, rf]), np.concatenate([wf, rwf])
     return _finish(radar, points, facets, ip, f, wf, lobe)
+
+
+@dataclass(frozen=True)
+class _Sections:
+    """The section search's arrays: radar and scatterers seen in every path segment's
+    frame, and every sector's chord line in the cross-section.
+
+    Per sector (N,): the chord's unit normal (nu_n, nu_z) into the tunnel and its
+    offset d (nu . X on the chord), its first vertex (vn0, vz0), unit direction (en,
+    ez) and length chord, m. Per segment (M,): edges (M + 1,) stations, seg_len,
+    and the radar's along/lateral coordinates ra, rn; pa, pn (P, M) the scatterers'.
+    rz radar height, pz (P, 1) scatterer heights, m. wr0 (N,), dz_e (P, N): the
+    parts of the chord coordinate w that do not depend on the segment.
+    """
+
+    nu_n: np.ndarray
+    nu_z: np.ndarray
+    d: np.ndarray
+    vn0: np.ndarray
+    vz0: np.ndarray
+    en: np.ndarray
+    ez: np.ndarray
+    chord: np.ndarray
+    edges: np.ndarray
+    seg_len: np.ndarray
+    ra: np.ndarray
+    rn: np.ndarray
+    pa: np.ndarray
+    pn: np.ndarray
+    rz: float
+    pz: np.ndarray
+    wr0: np.ndarray
+    dz_e: np.ndarray
+
+    @classmethod
+    def of(cls, radar: np.ndarray, points: np.ndarray, facets: Facets) -> _Sections:
+        vn, vz = facets.vertex_n, facets.vertex_z
+        en, ez = vn[1:] - vn[:-1], vz[1:] - vz[:-1]
+        chord = np.hypot(en, ez)
+        en, ez = en / chord, ez / chord
+        hc = _centre_height(vn, vz)
+        nu_n, nu_z = ez, -en                        # chord normal; orient into the tunnel
+        flip = nu_n * (0.0 - vn[:-1]) + nu_z * (hc - vz[:-1]) < 0
+        nu_n, nu_z = np.where(flip, -nu_n, nu_n), np.where(flip, -nu_z, nu_z)
+        d = nu_n * vn[:-1] + nu_z * vz[:-1]         # (N,)
+        # along/lateral coordinates of radar and points in every segment's frame
+        o, ta, m = facets.seg_origin, facets.seg_along, facets.seg_left        # (M, 2)
+        dr = radar[:2] - o
+        dpx = points[:, 0, None] - o[None, :, 0]
+        dpy = points[:, 1, None] - o[None, :, 1]
+        vn0, vz0 = vn[:-1], vz[:-1]
+        rz = radar[2]
+        pz = points[:, 2][:, None]
+        return cls(
+            nu_n=nu_n, nu_z=nu_z, d=d, vn0=vn0, vz0=vz0, en=en, ez=ez, chord=chord,
+            edges=facets.seg_start_s, seg_len=np.diff(facets.seg_start_s),
+            ra=dr[:, 0] * ta[:, 0] + dr[:, 1] * ta[:, 1],                       # (M,)
+            rn=dr[:, 0] * m[:, 0] + dr[:, 1] * m[:, 1],
+            pa=dpx * ta[None, :, 0] + dpy * ta[None, :, 1],                     # (P, M)
+            pn=dpx * m[None, :, 0] + dpy * m[None, :, 1],
+            rz=rz, pz=pz,
+            wr0=-(vn0 * en + vz0 * ez),             # (N,) parts of w that do not depend on R, P
+            dz_e=(pz - rz) * ez)                    # (P, N)
+
+    def section(self, sg: np.ndarray, w_only: bool = False):
+        """Dense (P, N): plane distances, t, chord coordinate w and along-segment
+        coordinate u of Q, each point seen in the frame of its segment sg[p]."""
+        rows = np.arange(len(self.pz))
+        rn = self.rn[sg][:, None]
+        pn = self.pn[rows, sg][:, None]
+        rz, pz = self.rz, self.pz
+        h_r = self.nu_n * rn + (self.nu_z * rz - self.d)
+        h_p = self.nu_n * pn + (self.nu_z * pz - self.d)
+        tt = h_r / (h_r + h_p)
+        # Q = R + t (P' - R) in the section; along the chord, w = (R - V).e + t (P - R).e
+        # since the image P' - P is along the normal
+        en = self.en
+        w = (rn * en + (rz * self.ez + self.wr0)) + tt * ((pn - rn) * en + self.dz_e)
+        if w_only:
+            return w
+        ra, pa = self.ra[sg][:, None], self.pa[rows, sg][:, None]
+        return h_r, h_p, tt, w, ra + tt * (pa - ra)
 
 
 def specular_points_reference(radar: np.ndarray, points: np.ndarray, facets: Facets,
@@ -173,7 +214,7 @@ def _road_pairs(radar, points, facets: Facets, point_station, radar_station):
     P = len(points)
     s_q = radar_station + 0.5 * (point_station - radar_station)
     seg = np.clip(np.searchsorted(edges, s_q, side="right") - 1, 0, n_seg - 1)
-    for _ in range(6):
+    for _ in range(ROAD_SEGMENT_ITERATIONS):
         f = n_seg * n_sec + seg
         img, q, t = _intersect(radar, points, facets.normal[f], facets.offset[f])
         u = np.einsum("ij,ij->i", q - facets.origin[f], facets.along[f])
@@ -187,48 +228,47 @@ def _road_pairs(radar, points, facets: Facets, point_station, radar_station):
     return np.arange(P)[ok], f[ok], wf[ok]
 
 
-#: Prefilter margin on the chord coordinate, m: a sector is searched when its
-#: specular point, seen from five segments spread from the radar's to the point's,
-#: comes within this of its chord (the equality test against the plain 3D
-#: search checks it loses nothing).
-_PREFILTER_MARGIN_M = 0.5
-_PREFILTER_FRAMES = 5
+def _search_curved(sec: _Sections, radar_station: float, point_station: np.ndarray):
+    """(scatterer, sector) pairs of a segmented tunnel: prefilter densely in
+    PREFILTER_FRAMES segment frames spread from the radar's segment to the point's,
+    then find each candidate's segment by bisection and test it exactly.
 
-
-def _search_curved(section, points, radar_station, point_station, edges, seg_len, ra_all,
-                   rn_all, pa_all, pn_all, nu_n, nu_z, d, rz, vn0, vz0, en, ez, chord):
-    """(scatterer, sector) pairs of a segmented tunnel: prefilter densely in three
-    frames, then find each candidate's segment by bisection and test it exactly."""
-    P = len(points)
-    n_sec = len(chord)
+    Returns idx_point, idx_sector, idx_facet, w fraction along the chord (K,) each.
+    """
+    P = len(sec.pz)
+    n_sec = len(sec.chord)
+    edges = sec.edges
     seg_a = _segment_of(edges, np.full(P, radar_station))
     seg_b = _segment_of(edges, point_station)
     wmin = wmax = None
-    for k in range(_PREFILTER_FRAMES):
-        sg = seg_a + ((seg_b - seg_a) * k) // (_PREFILTER_FRAMES - 1)
-        w = section(sg, w_only=True)
+    for k in range(PREFILTER_FRAMES):
+        sg = seg_a + ((seg_b - seg_a) * k) // (PREFILTER_FRAMES - 1)
+        w = sec.section(sg, w_only=True)
         wmin = w if wmin is None else np.minimum(wmin, w)
         wmax = w if wmax is None else np.maximum(wmax, w)
-    cand = (wmax >= -_PREFILTER_MARGIN_M) & (wmin <= chord + _PREFILTER_MARGIN_M)
+    cand = (wmax >= -PREFILTER_MARGIN_M) & (wmin <= sec.chord + PREFILTER_MARGIN_M)
     fp, fs = np.nonzero(cand)
+    pz = sec.pz[fp, 0]
+    nu_n, nu_z, d, rz = sec.nu_n[fs], sec.nu_z[fs], sec.d[fs], sec.rz
 
     def along(idx, sg):
-        k, i = fp[idx], fs[idx]
-        h_r = nu_n[i] * rn_all[sg] + nu_z[i] * rz - d[i]
-        h_p = nu_n[i] * pn_all[k, sg] + nu_z[i] * points[k, 2] - d[i]
+        k = fp[idx]
+        h_r = nu_n[idx] * sec.rn[sg] + nu_z[idx] * rz - d[idx]
+        h_p = nu_n[idx] * sec.pn[k, sg] + nu_z[idx] * pz[idx] - d[idx]
         tt = h_r / (h_r + h_p)
-        ra = ra_all[sg]
-        return h_r, h_p, tt, ra + tt * (pa_all[k, sg] - ra)
+        ra = sec.ra[sg]
+        return h_r, h_p, tt, ra + tt * (sec.pa[k, sg] - ra)
 
     seg = _bisect_segments(lambda idx, sg: along(idx, sg)[3], edges,
                            np.full(len(fp), radar_station), point_station[fp])
     h_r, h_p, tt, u = along(np.arange(len(fp)), seg)
-    rn, pn, pz = rn_all[seg], pn_all[fp, seg], points[fp, 2]
-    w = (((rn - vn0[fs]) * en[fs] + (rz - vz0[fs]) * ez[fs])
-         + tt * ((pn - rn) * en[fs] + (pz - rz) * ez[fs]))
-    ok = ((h_r > 0) & (h_p > 0) & (w >= 0) & (w <= chord[fs]) & (u >= 0)
-          & (u <= seg_len[seg]))
-    return fp[ok], fs[ok], seg[ok] * n_sec + fs[ok], w[ok] / chord[fs[ok]]
+    rn, pn = sec.rn[seg], sec.pn[fp, seg]
+    en, ez = sec.en[fs], sec.ez[fs]
+    w = (((rn - sec.vn0[fs]) * en + (rz - sec.vz0[fs]) * ez)
+         + tt * ((pn - rn) * en + (pz - rz) * ez))
+    ok = ((h_r > 0) & (h_p > 0) & (w >= 0) & (w <= sec.chord[fs]) & (u >= 0)
+          & (u <= sec.seg_len[seg]))
+    return fp[ok], fs[ok], seg[ok] * n_sec + fs[ok], w[ok] / sec.chord[fs[ok]]
 
 
 def _bisect_segments(along, edges: np.ndarray, s_a: np.ndarray, s_b: np.ndarray) -> np.ndarray:
@@ -246,7 +286,7 @@ def _bisect_segments(along, edges: np.ndarray, s_a: np.ndarray, s_b: np.ndarray)
     hi = _segment_of(edges, np.maximum(s_a, s_b))
     seg = (lo + hi) // 2
     active = np.arange(len(lo))
-    for _ in range(int(np.ceil(np.log2(len(edges)))) + 2):
+    for _ in range(int(np.ceil(np.log2(len(edges)))) + BISECT_EXTRA_STEPS):
         if len(active) == 0:
             break
         sg = (lo[active] + hi[active]) // 2
@@ -330,6 +370,6 @@ def _intersect(radar, pts, normal, offset):
     img = mirror(pts, normal, offset)
     ray = img - radar
     denom = np.einsum("ij,ij->i", ray, normal)
-    denom = np.where(np.abs(denom) < 1e-12, 1e-12, denom)
+    denom = np.where(np.abs(denom) < PARALLEL_GUARD, PARALLEL_GUARD, denom)
     t = (offset - normal @ radar) / denom
     return img, radar + t[:, None] * ray, t

@@ -2,6 +2,17 @@
 
     frame(vehicles, t) -> RadarFrame(points, vehicle_ids, visible_fraction, occluded)
 
+Two stages, kept apart so either can be replaced (coherent cells, CFAR):
+
+* paths: :meth:`Radar.propagate` (scattering centres, specular points, occlusion)
+  then one pure function per path kind, :func:`direct_paths`,
+  :func:`order3_paths`, :func:`order2_paths`, each returning :class:`Paths`
+  (parallel arrays, one row per path: noiseless range, azimuth, Doppler, mean SNR
+  and truth labels);
+* measurement: :func:`measure` (field of view, fluctuation, threshold, static
+  filter, noise, cell merging, clutter, the point budget) turns Paths into
+  POINT_DTYPE rows in the tunnel frame.
+
 Paths (labels in the Radar Ghost Dataset convention, DESIGN.md):
 
 * order 1, type 0: radar -> P -> radar (direct);
@@ -32,18 +43,22 @@ direct u.v, order 3 u'.v', order 2 (u.v + u'.v') / 2, with u, u' unit vectors
 from the radar to P and P'; negative when approaching.
 """
 
+
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from sumo_networks import geometry
 from sumo_networks.spec import TunnelSpec
 
+from .constants import (C4PI_DB, CELL_KEY_BITS, CLUTTER_EXCESS_DB, CLUTTER_MAX_SPEED_MPS,
+                        CLUTTER_MIN_SPEED_MPS, LEG_SAMPLES, MAX_YAW_OFF_ROAD_RAD, OCCLUDED_BELOW,
+                        POWER_FLOOR, WALL_CLEARANCE_M)
 from .paths import mirror_vectors, specular_points
-from .scene import OCCLUDED_BELOW, aspect_gain, scattering_centres, segments_blocked
+from .scene import aspect_gain, scattering_centres, segments_blocked
 from .spec import RadarPose, RadarSpec
 from .surface import Facets, build_facets
 
@@ -59,8 +74,6 @@ POINT_DTYPE = np.dtype([
 ])
 
 _REQUIRED = ("x", "y", "heading", "speed", "length", "width", "height")
-_LEG_SAMPLES = np.linspace(0.05, 0.95, 10)
-_C4PI_DB = 10 * math.log10(4 * math.pi)
 
 
 @dataclass(frozen=True)
@@ -72,6 +85,98 @@ class RadarFrame:
     vehicle_ids: np.ndarray       # (V,) str, the input order
     visible_fraction: np.ndarray  # (V,) share of its scattering centres in direct view
     occluded: np.ndarray          # (V,) bool, visible_fraction < OCCLUDED_BELOW
+
+
+# -- the stages' arrays -----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Scatterers:
+    """The frame's scattering centres as seen from the radar; every array (P, ...).
+
+    xyz (P, 3) tunnel frame, m; owner (P,) vehicle row; sig_db (P,) 10 log10(rcs /
+    rcs_ref), dB; vel (P, 3) m/s; face (P, 3) outward unit normal of its face;
+    range (P,) direct range |P - R|, m; v_d (P,) direct Doppler, m/s; azimuth (P,)
+    direct azimuth, rad CCW from boresight; proj (P,) sqrt of the monostatic aspect
+    gain (projected-area weight, cos psi); blocked (P,) bool, direct leg occluded.
+    """
+
+    xyz: np.ndarray
+    owner: np.ndarray
+    sig_db: np.ndarray
+    vel: np.ndarray
+    face: np.ndarray
+    range: np.ndarray
+    v_d: np.ndarray
+    azimuth: np.ndarray
+    proj: np.ndarray
+    blocked: np.ndarray
+
+
+@dataclass(frozen=True)
+class Bounces:
+    """(scatterer, facet) pairs with a specular point on a wall; every array (K, ...).
+
+    ip (K,) scatterer row; facet (K,); q (K, 3) specular point, tunnel frame, m;
+    clear (K,) bool, both legs R-Q and Q-P unoccluded; range (K,) |P' - R|, m (P'
+    the image); v_d (K,) Doppler of the image, m/s; azimuth (K,) of the image, rad
+    CCW from boresight; gain_q_db, gain_rq_db (K,) aspect gains, dB, of the
+    centre for both legs via Q and for one leg via Q, one from R; loss_db (K,)
+    reflection loss of one bounce (with the rough-wall lobe), dB; a_len (K,) |Q -
+    R|, b_len (K,) |P - Q|, m.
+    """
+
+    ip: np.ndarray
+    facet: np.ndarray
+    q: np.ndarray
+    clear: np.ndarray
+    range: np.ndarray
+    v_d: np.ndarray
+    azimuth: np.ndarray
+    gain_q_db: np.ndarray
+    gain_rq_db: np.ndarray
+    loss_db: np.ndarray
+    a_len: np.ndarray
+    b_len: np.ndarray
+
+
+@dataclass(frozen=True)
+class Paths:
+    """Propagation paths before measurement; parallel arrays, one row per path (K,).
+
+    sc (K,) scatterer row; range (K,) half the unfolded path length, m; azimuth (K,)
+    rad CCW from boresight (the direction of arrival, or the MIMO mean); v_d (K,)
+    m/s, negative approaching; snr_db (K,) mean SNR, dB; order, type (K,) int8
+    labels (DESIGN.md); facet (K,) wall facet (-1 none); q (K, 3) specular point,
+    tunnel frame, m (NaN when none).
+    """
+
+    sc: np.ndarray
+    range: np.ndarray
+    azimuth: np.ndarray
+    v_d: np.ndarray
+    snr_db: np.ndarray
+    order: np.ndarray
+    type: np.ndarray
+    facet: np.ndarray
+    q: np.ndarray
+
+    @classmethod
+    def of(cls, sc, range_m, azimuth, v_d, snr_db, order: int, typ: int, facet, q) -> Paths:
+        """Paths of one kind: a single order and type for every row."""
+        return cls(sc, range_m, azimuth, v_d, snr_db, np.full(len(sc), order, np.int8),
+                   np.full(len(sc), typ, np.int8), facet, q)
+
+    @classmethod
+    def concat(cls, parts: list[Paths]) -> Paths:
+        """The rows of ``parts`` one after the other (at least one part)."""
+        return cls(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(cls)))
+
+    def __len__(self) -> int:
+        return len(self.sc)
+
+
+# -- the radar --------------------------------------------------------------------------
 
 
 class Radar:
@@ -99,10 +204,11 @@ class Radar:
                 f"H_center={tunnel.center_height_m})")
         _, _, road_h = geometry.centerline_at_s(tunnel, self.station)
         look = math.cos(pose.yaw - float(road_h))
-        if abs(look) < math.cos(math.radians(60)):
+        if abs(look) < math.cos(MAX_YAW_OFF_ROAD_RAD):
             raise ValueError(
                 f"radar yaw={pose.yaw:.3f} rad faces away from the road (road heading "
-                f"{float(road_h):.3f} rad); allowed: within 60 deg of the road, either way")
+                f"{float(road_h):.3f} rad); allowed: within "
+                f"{math.degrees(MAX_YAW_OFF_ROAD_RAD):.0f} deg of the road, either way")
         self.direction = 1.0 if look > 0 else -1.0   # +1 looks along +s
         self.facets = facets if facets is not None else build_facets(
             tunnel, max_error_m=max_error_m, road=spec.road_bounces)
@@ -123,12 +229,13 @@ class Radar:
 
         Samples along each leg are placed in the frame of the path segment whose x
         range holds them (lateral offset from the chord line: within the chord's
-        sagitta, ~3 cm, of the road frame's n) and tested against the circle.
+        sagitta, ~3 cm, of the road frame's n) and tested against the circle
+        enlarged by WALL_CLEARANCE_M.
         """
         if not self._curved or len(a) == 0:
             return np.zeros(len(a), bool)
         fac = self.facets
-        f = _LEG_SAMPLES[None, :]
+        f = LEG_SAMPLES[None, :]
         px = a[:, 0, None] + f * (b[:, 0] - a[:, 0])[:, None]
         py = a[:, 1, None] + f * (b[:, 1] - a[:, 1])[:, None]
         pz = a[:, 2, None] + f * (b[:, 2] - a[:, 2])[:, None]
@@ -137,7 +244,7 @@ class Radar:
         o, m = fac.seg_origin[j], fac.seg_left[j]
         n = (px - o[..., 0]) * m[..., 0] + (py - o[..., 1]) * m[..., 1]
         r2 = n * n + (pz - self.tunnel.center_height_m) ** 2
-        return (r2 > (self.tunnel.radius_m + 0.05) ** 2).any(axis=1)
+        return (r2 > (self.tunnel.radius_m + WALL_CLEARANCE_M) ** 2).any(axis=1)
 
     def _blocked(self, a, b, vehicles):
         return segments_blocked(a, b, vehicles) | self._tunnel_blocked(a, b)
@@ -148,23 +255,51 @@ class Radar:
         """Points of one frame at time t (s) from ``vehicles`` (box centres, see
         sumo_networks.simulation.VEHICLE_STATE_DTYPE); deterministic per (seed, t)."""
         _validate(vehicles)
+        V = len(vehicles)
+        ids = vehicles["id"] if "id" in (vehicles.dtype.names or ()) else np.arange(V).astype(str)
+        sc, bounces = self.propagate(vehicles)
+        if len(sc.xyz) == 0:
+            return RadarFrame(t, np.zeros(0, POINT_DTYPE), np.asarray(ids), np.zeros(V),
+                              np.zeros(V, bool))
+        visible = visible_fraction(sc, V)
+        pts = measure(self.paths(sc, bounces), sc, ids, self.spec, self.rng(t),
+                      self.published_pose)
+        return RadarFrame(t, pts, np.asarray(ids), visible, visible < OCCLUDED_BELOW)
+
+    def rng(self, t: float) -> np.random.Generator:
+        """The random stream of the frame at t (s): PCG64 seeded with (seed, frame)."""
+        k_frame = int(round(t * self.spec.frame_rate_hz))
+        return np.random.default_rng([self.seed, max(k_frame, 0)])
+
+    # -- stage 1: paths ---------------------------------------------------------------
+
+    def paths(self, sc: Scatterers, bounces: Bounces | None) -> Paths:
+        """The paths of the spec's orders, in the order direct, 3, 2 (type 1, type 2)."""
+        orders = self.spec.orders
+        parts = []
+        if 1 in orders:
+            parts.append(direct_paths(sc, self.spec))
+        if bounces is not None and 3 in orders:
+            parts.append(order3_paths(sc, bounces, self.spec))
+        if bounces is not None and 2 in orders:
+            parts.append(order2_paths(sc, bounces, self.spec))
+        return Paths.concat(parts)
+
+    def propagate(self, vehicles: np.ndarray) -> tuple[Scatterers, Bounces | None]:
+        """Geometry of the frame: scattering centres, their direct legs and, when the
+        spec asks for multipath, their specular points with every leg's occlusion
+        in one test (R-P, R-Q, Q-P). Bounces is None without multipath."""
         spec = self.spec
         R = self.xyz
         P, owner, rcs, vel, face = scattering_centres(vehicles, R)
-        V = len(vehicles)
-        ids = vehicles["id"] if "id" in (vehicles.dtype.names or ()) else np.arange(V).astype(str)
-        if len(P) == 0:
-            return RadarFrame(t, np.zeros(0, POINT_DTYPE), np.asarray(ids), np.zeros(V),
-                              np.zeros(V, bool))
         Rb = np.broadcast_to(R, P.shape)
-        multipath = 2 in spec.orders or 3 in spec.orders
-        if multipath:
+        found = None
+        if (2 in spec.orders or 3 in spec.orders) and len(P):
             s_p, _ = geometry.tunnel_to_road(self.tunnel, P[:, 0], P[:, 1])
-            rough = spec.roughness_lobe_rad > 0
-            ip, f, img, q, steps = self._specular(R, P, self.facets, s_p, self.station,
-                                                  lobe=rough)
+            found = self._specular(R, P, self.facets, s_p, self.station,
+                                   lobe=spec.roughness_lobe_rad > 0)
+            ip, q = found[0], found[3]
             K = len(ip)
-            # every leg of the frame in one occlusion test: R-P, R-Q, Q-P
             a = np.concatenate([Rb, np.broadcast_to(R, q.shape), q])
             b = np.concatenate([P, q, P[ip]])
             blocked = self._blocked(a, b, vehicles)
@@ -172,171 +307,199 @@ class Radar:
             clear = ~blocked[len(P):len(P) + K] & ~blocked[len(P) + K:]
         else:
             direct_blocked = self._blocked(Rb, P, vehicles)
-        # visible_fraction: share of the radar-facing projected area (each centre
-        # weighted by cos psi towards the radar) with a clear direct line of sight
-        proj = np.sqrt(aspect_gain(face, P, Rb, Rb))
-        total = np.bincount(owner, weights=proj, minlength=V)
-        seen = np.bincount(owner, weights=proj * ~direct_blocked, minlength=V)
-        visible = np.where(total > 0, seen / np.where(total > 0, total, 1.0), 0.0)
-
         rp = np.linalg.norm(P - R, axis=1)
         u = (P - R) / rp[:, None]
-        vd_direct = np.einsum("ij,ij->i", u, vel)
-        sig_db = 10 * np.log10(rcs / spec.rcs_ref_m2)
-        ref = spec.range_ref_m
-        cols: dict[str, list] = {k: [] for k in (
-            "range", "az", "vd", "snr", "sc", "order", "type", "facet", "q")}
+        sc = Scatterers(xyz=P, owner=owner, sig_db=10 * np.log10(rcs / spec.rcs_ref_m2),
+                        vel=vel, face=face, range=rp, v_d=np.einsum("ij,ij->i", u, vel),
+                        azimuth=self._azimuth(P), proj=np.sqrt(aspect_gain(face, P, Rb, Rb)),
+                        blocked=direct_blocked)
+        if found is None:
+            return sc, None
+        return sc, self._bounces(sc, *found, clear)
 
-        def add(sc, rng_, az, vd, snr, order, typ, facet, q):
-            cols["sc"].append(sc); cols["range"].append(rng_); cols["az"].append(az)
-            cols["vd"].append(vd); cols["snr"].append(snr)
-            cols["order"].append(np.full(len(sc), order, np.int8))
-            cols["type"].append(np.full(len(sc), typ, np.int8))
-            cols["facet"].append(facet); cols["q"].append(q)
+    def _bounces(self, sc: Scatterers, ip, f, img, q, steps, clear) -> Bounces:
+        """Per (scatterer, facet) pair: the image's range, Doppler and azimuth, the
+        centre's aspect gains and the wall's loss."""
+        spec, fac, R = self.spec, self.facets, self.xyz
+        P, face = sc.xyz, sc.face
+        ri = np.linalg.norm(img - R, axis=1)
+        ui = (img - R) / ri[:, None]
+        vel_i = mirror_vectors(sc.vel[ip], fac.normal[f])
+        loss = fac.loss_db[f]
+        if spec.roughness_lobe_rad > 0:  # off-specular members of a branch: the rough lobe
+            dev = steps * (self.tunnel.arc_span_rad / fac.n_sectors)
+            lobe_db = spec.roughness_loss_db + 10 * math.log10(math.e) * 0.5 * (
+                dev / spec.roughness_lobe_rad) ** 2
+            loss = loss + np.where(steps > 0, lobe_db, 0.0)
+        return Bounces(
+            ip=ip, facet=f, q=q, clear=clear, range=ri, v_d=np.einsum("ij,ij->i", ui, vel_i),
+            azimuth=self._azimuth(img),
+            gain_q_db=_db(aspect_gain(face[ip], P[ip], q, q)),        # both legs via Q
+            gain_rq_db=_db(aspect_gain(face[ip], P[ip], np.broadcast_to(R, q.shape), q)),
+            loss_db=loss, a_len=np.linalg.norm(q - R, axis=1),
+            b_len=np.linalg.norm(P[ip] - q, axis=1))
 
-        az_direct = self._azimuth(P)
-        if 1 in spec.orders:
-            ok = ~direct_blocked
-            sc = np.flatnonzero(ok)
-            add(sc, rp[sc], az_direct[sc], vd_direct[sc],
-                spec.snr_ref_db + sig_db[sc] + _db(proj[sc] ** 2)
-                - 40 * np.log10(rp[sc] / ref), 1, 0,
-                np.full(len(sc), -1), np.full((len(sc), 3), np.nan))
-        if multipath:
-            fac = self.facets
-            ri = np.linalg.norm(img - R, axis=1)
-            ui = (img - R) / ri[:, None]
-            vel_i = mirror_vectors(vel[ip], fac.normal[f])
-            vd_img = np.einsum("ij,ij->i", ui, vel_i)
-            az_img = self._azimuth(img)
-            g_q = _db(aspect_gain(face[ip], P[ip], q, q))        # both legs via Q
-            g_rq = _db(aspect_gain(face[ip], P[ip], np.broadcast_to(R, q.shape), q))
-            loss = fac.loss_db[f]
-            if rough:  # off-specular members of a branch: the rough wall's lobe
-                dev = steps * (self.tunnel.arc_span_rad / fac.n_sectors)
-                lobe_db = spec.roughness_loss_db + 10 * math.log10(math.e) * 0.5 * (
-                    dev / spec.roughness_lobe_rad) ** 2
-                loss = loss + np.where(steps > 0, lobe_db, 0.0)
-            a_len = np.linalg.norm(q - R, axis=1)
-            b_len = np.linalg.norm(P[ip] - q, axis=1)
-            if spec.wall_model == "relay":
-                lam = spec.wavelength_m
-                fresnel = math.pi * lam * a_len * b_len / (a_len + b_len)
-                relay_db = 10 * np.log10(fresnel) - loss - _C4PI_DB
-            if 3 in spec.orders:
-                k = np.flatnonzero(clear)
-                if spec.wall_model == "specular":
-                    snr = (spec.snr_ref_db + sig_db[ip[k]] + g_q[k]
-                           - 40 * np.log10(ri[k] / ref) - 2 * loss[k])
-                else:
-                    snr = (spec.snr_ref_db + sig_db[ip[k]] + g_q[k] + 2 * relay_db[k]
-                           - 20 * np.log10(a_len[k] ** 2 * b_len[k] ** 2 / ref**4))
-                add(ip[k], ri[k], az_img[k], vd_img[k], snr, 3, 2, f[k], q[k])
-            if 2 in spec.orders:
-                k = np.flatnonzero(clear & ~direct_blocked[ip])
-                rng2 = 0.5 * (rp[ip[k]] + ri[k])
-                vd2 = 0.5 * (vd_direct[ip[k]] + vd_img[k])
-                if spec.wall_model == "specular":
-                    snr = (spec.snr_ref_db + sig_db[ip[k]] + g_rq[k]
-                           - 20 * np.log10(rp[ip[k]] / ref)
-                           - 20 * np.log10(ri[k] / ref) - loss[k])
-                else:
-                    snr = (spec.snr_ref_db + sig_db[ip[k]] + g_rq[k] + relay_db[k]
-                           - 10 * np.log10(rp[ip[k]] ** 2 * a_len[k] ** 2 * b_len[k] ** 2
-                                           / ref**4))
-                az_p, az_i = az_direct[ip[k]], az_img[k]
-                if spec.azimuth_mode == "arrival":
-                    az1, az2 = az_p, az_i      # type 1 arrives from P, type 2 from Q
-                else:
-                    mid = _mean_angle(az_p, az_i)
-                    az1 = az2 = mid
-                add(ip[k], rng2, az1, vd2, snr, 2, 1, f[k], q[k])
-                add(ip[k], rng2, az2, vd2, snr, 2, 2, f[k], q[k])
-        paths = {k: np.concatenate(v) for k, v in cols.items()}
-        pts = self._measure(paths, P, owner, ids, t)
-        return RadarFrame(t, pts, np.asarray(ids), visible, visible < OCCLUDED_BELOW)
 
-    # -- measurement ----------------------------------------------------------------
+def visible_fraction(sc: Scatterers, n_vehicles: int) -> np.ndarray:
+    """(V,) per vehicle, the share of its radar-facing projected area (each centre
+    weighted by cos psi towards the radar) with a clear direct line of sight."""
+    total = np.bincount(sc.owner, weights=sc.proj, minlength=n_vehicles)
+    seen = np.bincount(sc.owner, weights=sc.proj * ~sc.blocked, minlength=n_vehicles)
+    return np.where(total > 0, seen / np.where(total > 0, total, 1.0), 0.0)
 
-    def _measure(self, p: dict, P, owner, ids, t: float) -> np.ndarray:
-        spec = self.spec
-        k_frame = int(round(t * spec.frame_rate_hz))
-        rng = np.random.default_rng([self.seed, max(k_frame, 0)])
-        r, az, vd, snr = p["range"], p["az"], p["vd"], p["snr"]
-        keep = ((np.abs(az) <= spec.azimuth_fov_rad / 2) & (r >= spec.min_range_m)
-                & (r <= spec.max_range_m))
-        if spec.ideal:
-            obs = snr
-        else:  # Swerling I: exponential power, independent from frame to frame
-            obs = snr + 10 * np.log10(rng.exponential(1.0, len(snr)))
-        keep &= obs >= spec.threshold_db
-        keep &= np.abs(vd) >= spec.static_filter_mps
-        idx = np.flatnonzero(keep)
-        r, az, vd, obs = r[idx], az[idx], vd[idx], obs[idx]
-        if not spec.ideal and len(idx):
-            r = r + rng.normal(0, spec.range_noise_m, len(idx))
-            az = az + rng.normal(0, spec.azimuth_noise_rad, len(idx))
-            vd = vd + rng.normal(0, spec.doppler_noise_mps, len(idx))
-        sc = p["sc"][idx]
-        out = np.zeros(len(idx), POINT_DTYPE)
-        out["range"], out["azimuth"], out["v_d"], out["snr_db"] = r, az, vd, obs
-        out["vehicle_id"] = np.asarray(ids)[owner[sc]] if len(idx) else []
-        out["order"], out["type"], out["facet"] = p["order"][idx], p["type"][idx], p["facet"][idx]
-        out["sx"], out["sy"], out["sz"] = P[sc].T if len(idx) else ([], [], [])
-        q = p["q"][idx]
-        out["qx"], out["qy"], out["qz"] = q.T if len(idx) else ([], [], [])
-        if not spec.ideal:
-            out = self._merge(out)
-            out = np.concatenate([out, self._clutter(rng)])
-        if len(out) > spec.max_points:
-            out = out[np.argsort(-out["snr_db"], kind="stable")[:spec.max_points]]
-        # a 2D radar reports horizontal distance r along az (it cannot know elevation)
-        cal = self.published_pose
-        heading = cal.yaw + out["azimuth"]
-        out["x"] = cal.x + out["range"] * np.cos(heading)
-        out["y"] = cal.y + out["range"] * np.sin(heading)
-        return out
 
-    def _merge(self, pts: np.ndarray) -> np.ndarray:
-        """Points in one range-azimuth-Doppler resolution cell become one: power-weighted
-        mean of the measurements, summed power, the strongest member's truth."""
-        if len(pts) < 2:
-            return pts
-        spec = self.spec
-        order = np.argsort(-pts["snr_db"], kind="stable")
-        pts = pts[order]
-        # one int64 key per cell: range, azimuth and Doppler bins packed in 21 bits each
-        kr = np.floor(pts["range"] / spec.range_res_m).astype(np.int64)
-        ka = np.floor(pts["azimuth"] / spec.azimuth_res_rad).astype(np.int64) + (1 << 20)
-        kv = np.floor(pts["v_d"] / spec.doppler_res_mps).astype(np.int64) + (1 << 20)
-        keys = (kr << 42) | (ka << 21) | kv
-        _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
-        inv = inv.ravel()
-        w = 10 ** (pts["snr_db"] / 10)
-        wsum = np.bincount(inv, weights=w)
-        out = pts[first].copy()
-        for name in ("range", "azimuth", "v_d"):
-            out[name] = np.bincount(inv, weights=w * pts[name]) / wsum
-        out["snr_db"] = 10 * np.log10(wsum)
-        return out[np.argsort(first)]
+# Radar equations relative to the reference SNR (module docstring); ref = range_ref_m.
 
-    def _clutter(self, rng: np.random.Generator) -> np.ndarray:
-        spec = self.spec
-        n = rng.poisson(spec.clutter_per_frame)
-        out = np.zeros(n, POINT_DTYPE)
-        out["range"] = rng.uniform(spec.min_range_m, spec.max_range_m, n)
-        out["azimuth"] = rng.uniform(-spec.azimuth_fov_rad / 2, spec.azimuth_fov_rad / 2, n)
-        out["v_d"] = rng.choice([-1.0, 1.0], n) * rng.uniform(max(spec.static_filter_mps, 0.1),
-                                                              20.0, n)
-        out["snr_db"] = spec.threshold_db + rng.exponential(2.0, n)
-        out["facet"] = -1
-        for c in ("sx", "sy", "sz", "qx", "qy", "qz"):
-            out[c] = np.nan
-        return out
+
+def direct_paths(sc: Scatterers, spec: RadarSpec) -> Paths:
+    """Order 1, type 0: radar -> P -> radar for every unoccluded centre.
+
+        SNR = SNR_ref + 10 log(sigma/sigma_ref) + 10 log(cos^2 psi) - 40 log(r/R_ref)
+    """
+    k = np.flatnonzero(~sc.blocked)
+    snr = (spec.snr_ref_db + sc.sig_db[k] + _db(sc.proj[k] ** 2)
+           - 40 * np.log10(sc.range[k] / spec.range_ref_m))
+    return Paths.of(k, sc.range[k], sc.azimuth[k], sc.v_d[k], snr, 1, 0,
+                    np.full(len(k), -1), np.full((len(k), 3), np.nan))
+
+
+def order3_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec) -> Paths:
+    """Order 3, type 2: radar -> Q -> P -> Q -> radar (the mirror image P'), both
+    legs clear. Specular: SNR_ref + sigma + gains - 40 log(|P'-R|/R_ref) - 2 loss;
+    relay: two relay scatterers, - 20 log(a^2 b^2 / R_ref^4)."""
+    k = np.flatnonzero(bn.clear)
+    i, ref = bn.ip[k], spec.range_ref_m
+    if spec.wall_model == "specular":
+        snr = (spec.snr_ref_db + sc.sig_db[i] + bn.gain_q_db[k]
+               - 40 * np.log10(bn.range[k] / ref) - 2 * bn.loss_db[k])
+    else:
+        snr = (spec.snr_ref_db + sc.sig_db[i] + bn.gain_q_db[k] + 2 * _relay_db(bn, spec)[k]
+               - 20 * np.log10(bn.a_len[k] ** 2 * bn.b_len[k] ** 2 / ref**4))
+    return Paths.of(i, bn.range[k], bn.azimuth[k], bn.v_d[k], snr, 3, 2, bn.facet[k], bn.q[k])
+
+
+def order2_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec) -> Paths:
+    """Order 2: radar -> Q -> P -> radar (type 1) and its reverse (type 2), all three
+    legs clear; range and Doppler the means of the direct and image paths. Azimuth:
+    "arrival" gives type 1 P's and type 2 Q's (= the image's) direction, "mimo"
+    both the mean of departure and arrival."""
+    k = np.flatnonzero(bn.clear & ~sc.blocked[bn.ip])
+    i, ref = bn.ip[k], spec.range_ref_m
+    rng2 = 0.5 * (sc.range[i] + bn.range[k])
+    vd2 = 0.5 * (sc.v_d[i] + bn.v_d[k])
+    if spec.wall_model == "specular":
+        snr = (spec.snr_ref_db + sc.sig_db[i] + bn.gain_rq_db[k]
+               - 20 * np.log10(sc.range[i] / ref)
+               - 20 * np.log10(bn.range[k] / ref) - bn.loss_db[k])
+    else:
+        snr = (spec.snr_ref_db + sc.sig_db[i] + bn.gain_rq_db[k] + _relay_db(bn, spec)[k]
+               - 10 * np.log10(sc.range[i] ** 2 * bn.a_len[k] ** 2 * bn.b_len[k] ** 2
+                               / ref**4))
+    az_p, az_i = sc.azimuth[i], bn.azimuth[k]
+    if spec.azimuth_mode == "arrival":
+        az1, az2 = az_p, az_i      # type 1 arrives from P, type 2 from Q
+    else:
+        az1 = az2 = _mean_angle(az_p, az_i)
+    return Paths.concat([Paths.of(i, rng2, az1, vd2, snr, 2, 1, bn.facet[k], bn.q[k]),
+                         Paths.of(i, rng2, az2, vd2, snr, 2, 2, bn.facet[k], bn.q[k])])
+
+
+def _relay_db(bn: Bounces, spec: RadarSpec) -> np.ndarray:
+    """A wall as a relay scatterer: 10 log(sigma_r / 4 pi) with sigma_r the first
+    Fresnel zone's area pi lambda a b / (a + b) times the reflection coefficient."""
+    fresnel = math.pi * spec.wavelength_m * bn.a_len * bn.b_len / (bn.a_len + bn.b_len)
+    return 10 * np.log10(fresnel) - bn.loss_db - C4PI_DB
+
+
+# -- stage 2: measurement ---------------------------------------------------------------
+
+
+def measure(paths: Paths, sc: Scatterers, ids: np.ndarray, spec: RadarSpec,
+            rng: np.random.Generator, published_pose: RadarPose) -> np.ndarray:
+    """What the radar reports of ``paths``: POINT_DTYPE rows, x, y in the tunnel frame
+    through ``published_pose``. Field of view and range gate, Swerling I fluctuation,
+    threshold, static filter, measurement noise, cell merging, clutter, the
+    max_points budget (the ideal spec skips the random parts). The draws from
+    ``rng`` come in a fixed order: fluctuation, noise, clutter."""
+    r, az, vd, snr = paths.range, paths.azimuth, paths.v_d, paths.snr_db
+    keep = ((np.abs(az) <= spec.azimuth_fov_rad / 2) & (r >= spec.min_range_m)
+            & (r <= spec.max_range_m))
+    if spec.ideal:
+        obs = snr
+    else:  # Swerling I: exponential power, independent from frame to frame
+        obs = snr + 10 * np.log10(rng.exponential(1.0, len(snr)))
+    keep &= obs >= spec.threshold_db
+    keep &= np.abs(vd) >= spec.static_filter_mps
+    idx = np.flatnonzero(keep)
+    r, az, vd, obs = r[idx], az[idx], vd[idx], obs[idx]
+    if not spec.ideal and len(idx):
+        r = r + rng.normal(0, spec.range_noise_m, len(idx))
+        az = az + rng.normal(0, spec.azimuth_noise_rad, len(idx))
+        vd = vd + rng.normal(0, spec.doppler_noise_mps, len(idx))
+    si = paths.sc[idx]
+    out = np.zeros(len(idx), POINT_DTYPE)
+    out["range"], out["azimuth"], out["v_d"], out["snr_db"] = r, az, vd, obs
+    out["vehicle_id"] = np.asarray(ids)[sc.owner[si]] if len(idx) else []
+    out["order"], out["type"], out["facet"] = paths.order[idx], paths.type[idx], paths.facet[idx]
+    out["sx"], out["sy"], out["sz"] = sc.xyz[si].T if len(idx) else ([], [], [])
+    q = paths.q[idx]
+    out["qx"], out["qy"], out["qz"] = q.T if len(idx) else ([], [], [])
+    if not spec.ideal:
+        out = merge_cells(out, spec)
+        out = np.concatenate([out, clutter(spec, rng)])
+    if len(out) > spec.max_points:
+        out = out[np.argsort(-out["snr_db"], kind="stable")[:spec.max_points]]
+    # a 2D radar reports horizontal distance r along az (it cannot know elevation)
+    cal = published_pose
+    heading = cal.yaw + out["azimuth"]
+    out["x"] = cal.x + out["range"] * np.cos(heading)
+    out["y"] = cal.y + out["range"] * np.sin(heading)
+    return out
+
+
+def merge_cells(pts: np.ndarray, spec: RadarSpec) -> np.ndarray:
+    """Points in one range-azimuth-Doppler resolution cell become one: power-weighted
+    mean of the measurements, summed power, the strongest member's truth. A new
+    array; ``pts`` is not changed."""
+    if len(pts) < 2:
+        return pts
+    order = np.argsort(-pts["snr_db"], kind="stable")
+    pts = pts[order]
+    # one int64 key per cell: range, azimuth and Doppler bins packed in CELL_KEY_BITS each
+    half = 1 << (CELL_KEY_BITS - 1)
+    kr = np.floor(pts["range"] / spec.range_res_m).astype(np.int64)
+    ka = np.floor(pts["azimuth"] / spec.azimuth_res_rad).astype(np.int64) + half
+    kv = np.floor(pts["v_d"] / spec.doppler_res_mps).astype(np.int64) + half
+    keys = (kr << (2 * CELL_KEY_BITS)) | (ka << CELL_KEY_BITS) | kv
+    _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+    inv = inv.ravel()
+    w = 10 ** (pts["snr_db"] / 10)
+    wsum = np.bincount(inv, weights=w)
+    out = pts[first].copy()
+    for name in ("range", "azimuth", "v_d"):
+        out[name] = np.bincount(inv, weights=w * pts[name]) / wsum
+    out["snr_db"] = 10 * np.log10(wsum)
+    return out[np.argsort(first)]
+
+
+def clutter(spec: RadarSpec, rng: np.random.Generator) -> np.ndarray:
+    """False alarms of one frame (POINT_DTYPE, no truth): a Poisson number, uniform in
+    range and azimuth over the field of view, see constants.CLUTTER_*."""
+    n = rng.poisson(spec.clutter_per_frame)
+    out = np.zeros(n, POINT_DTYPE)
+    out["range"] = rng.uniform(spec.min_range_m, spec.max_range_m, n)
+    out["azimuth"] = rng.uniform(-spec.azimuth_fov_rad / 2, spec.azimuth_fov_rad / 2, n)
+    out["v_d"] = rng.choice([-1.0, 1.0], n) * rng.uniform(
+        max(spec.static_filter_mps, CLUTTER_MIN_SPEED_MPS), CLUTTER_MAX_SPEED_MPS, n)
+    out["snr_db"] = spec.threshold_db + rng.exponential(CLUTTER_EXCESS_DB, n)
+    out["facet"] = -1
+    for c in ("sx", "sy", "sz", "qx", "qy", "qz"):
+        out[c] = np.nan
+    return out
 
 
 def _db(x):
-    return 10 * np.log10(np.maximum(x, 1e-30))
+    return 10 * np.log10(np.maximum(x, POWER_FLOOR))
 
 
 def _mean_angle(a, b):

@@ -10,15 +10,14 @@ from functools import lru_cache
 
 import numpy as np
 
+from .constants import OCCLUDED_BELOW as OCCLUDED_BELOW  # re-exported: radar_model.OCCLUDED_BELOW
+from .constants import PARALLEL_GUARD, SEGMENT_END_EPS, SURFACE_OFFSET_M
+
 #: Total RCS per class, m^2 (77 GHz, rear/front aspect; cars ~10 dBsm, trucks 20+ dBsm:
 #: Kamel et al. 2017 / Mosaic Table 3 ranges), split evenly over the class's centres.
 CLASS_RCS_M2 = {"car": 10.0, "suv": 15.0, "flatbed": 60.0, "box_truck": 100.0,
                 "tractor_trailer": 150.0}
 DEFAULT_RCS_M2 = 10.0
-#: How far out of its face a scattering centre sits, m (keeps it off its own box).
-SURFACE_OFFSET_M = 0.02
-#: visible_fraction below this = occluded (the paper's "almost fully occluded").
-OCCLUDED_BELOW = 0.25
 
 # Template rows: (u_frac, v_frac, z_frac, z_abs, face) with u_frac measured towards the
 # radar-facing end (+0.5 = that end) and v_frac towards the radar-facing side.
@@ -114,7 +113,7 @@ def aspect_gain(normal: np.ndarray, p: np.ndarray, a: np.ndarray, b: np.ndarray)
 
 
 def segments_blocked(a: np.ndarray, b: np.ndarray, vehicles: np.ndarray,
-                     eps: float = 1e-6) -> np.ndarray:
+                     eps: float = SEGMENT_END_EPS) -> np.ndarray:
     """Which segments a->b pass through any vehicle box (slab test, vectorized).
 
     Args:
@@ -145,7 +144,7 @@ def segments_blocked(a: np.ndarray, b: np.ndarray, vehicles: np.ndarray,
     tmin = np.full(pu.shape, -np.inf)
     tmax = np.full(pu.shape, np.inf)
     for p, q, hk in ((pu, ru, half[:, 0]), (pv, rv, half[:, 1]), (pz, rz, half[:, 2])):
-        q = np.where(np.abs(q) < 1e-12, 1e-12, q)
+        q = np.where(np.abs(q) < PARALLEL_GUARD, PARALLEL_GUARD, q)
         t1 = (-hk - p) / q
         t2 = (hk - p) / q
         tmin = np.maximum(tmin, np.minimum(t1, t2))

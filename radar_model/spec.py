@@ -15,16 +15,9 @@ from dataclasses import dataclass
 
 import tomli_w
 
-from sumo_networks.spec import nearest_name
+from sumo_networks.spec import from_table, nearest_name
 
-
-def _from_dict(cls, table: dict, where: str):
-    names = [f.name for f in dataclasses.fields(cls)]
-    for key in table:
-        if key not in names:
-            raise ValueError(f"[{where}] unknown key {key!r}{nearest_name(key, names)}; "
-                             f"allowed: {', '.join(names)}")
-    return cls(**table)
+from .constants import SPEED_OF_LIGHT_MPS, WALL_INSET_M
 
 
 @dataclass(frozen=True)
@@ -107,7 +100,7 @@ class RadarSpec:
 
     @property
     def wavelength_m(self) -> float:
-        return 299_792_458.0 / self.carrier_hz
+        return SPEED_OF_LIGHT_MPS / self.carrier_hz
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -116,7 +109,7 @@ class RadarSpec:
 
     @classmethod
     def from_dict(cls, table: dict, where: str = "radar") -> "RadarSpec":
-        return _from_dict(cls, table, where)
+        return from_table(cls, table, where)
 
     def to_toml(self) -> str:
         return tomli_w.dumps(self.to_dict())
@@ -147,7 +140,7 @@ class RadarPose:
 
     @classmethod
     def from_dict(cls, table: dict, where: str = "radar.pose") -> "RadarPose":
-        return _from_dict(cls, table, where)
+        return from_table(cls, table, where)
 
 
 PLACEMENTS = ("entrance", "exit", "wall")
@@ -161,8 +154,8 @@ def placement_pose(spec, placement: str, height_m: float = 5.1,
     * ``exit``: at the exit portal (s = length) on the axis, looking back along -s.
     * ``wall``: at the entrance on the upper left side wall (the public tunnel),
       looking along +s (the direction of traffic, as in mmTunnel Section 4.1);
-      its lateral offset is where the cross-section is ``height_m`` high, 0.3 m in
-      from the wall, unless ``wall_offset_m`` is given.
+      its lateral offset is where the cross-section is ``height_m`` high,
+      constants.WALL_INSET_M (0.3 m) in from the wall, unless ``wall_offset_m`` is given.
 
     Raises ValueError for an unknown placement or a pose outside the cross-section.
     """
@@ -180,7 +173,7 @@ def placement_pose(spec, placement: str, height_m: float = 5.1,
         if abs(dz) >= spec.radius_m:
             raise ValueError(f"radar height_m={height_m} is outside the cross-section")
         n = wall_offset_m if wall_offset_m is not None else (
-            math.sqrt(spec.radius_m**2 - dz**2) - 0.3)
+            math.sqrt(spec.radius_m**2 - dz**2) - WALL_INSET_M)
         s, flip = 0.0, 0.0
     if not bool(geometry.inside_cross_section(spec, n, height_m)):
         raise ValueError(f"radar height_m={height_m} at lateral offset {n:.2f} m is outside "

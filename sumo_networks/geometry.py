@@ -131,12 +131,6 @@ def centerline_at_s(spec: TunnelSpec, s) -> tuple[np.ndarray, np.ndarray, np.nda
     return x, y, h
 
 
-def centerline_tangent_at_s(spec: TunnelSpec, s) -> np.ndarray:
-    """Unit tangent (direction of travel) at station s, (..., 2), tunnel frame."""
-    _, _, h = centerline_at_s(spec, s)
-    return np.stack([np.cos(h), np.sin(h)], axis=-1)
-
-
 # -- road frame ---------------------------------------------------------------------
 
 

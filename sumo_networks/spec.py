@@ -29,10 +29,48 @@ import tomli_w
 WALL_MATERIALS = ("concrete", "shotcrete", "tile", "steel")
 
 
-def nearest_name(name: str, allowed) -> str:
-    """A hint ``" (did you mean 'x'?)"`` naming the closest allowed name, or ``""``."""
-    close = difflib.get_close_matches(name, list(allowed), n=1, cutoff=0.5)
+# -- "did you mean" and dataclasses from TOML tables -----------------------------------
+# The one copy for sumo_networks, radar_model and twin; detector/params.py keeps its
+# own (the detector imports nothing from the others) and
+# tests/test_helper_copies.py checks the two agree.
+
+#: difflib similarity ratio (0-1) an allowed name needs to be offered as the hint;
+#: 0.5: an edit of about half the letters (assumption: beyond that a hint misleads).
+HINT_CUTOFF = 0.5
+#: The same for a value from a short list of names (methods, placements): difflib's
+#: default 0.6.
+NAME_HINT_CUTOFF = 0.6
+#: The same for the keys of a scenario's own tables (twin/scenario.py): 0.4, short
+#: keys such as "x", "yaw" have few letters to match.
+TABLE_KEY_HINT_CUTOFF = 0.4
+
+
+def nearest_name(name: str, allowed, cutoff: float = HINT_CUTOFF) -> str:
+    """A hint ``" (did you mean 'x'?)"`` naming the closest allowed name (difflib
+    ratio >= ``cutoff``), or ``""``."""
+    close = difflib.get_close_matches(name, list(allowed), n=1, cutoff=cutoff)
     return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def check_keys(table, allowed, where: str, cutoff: float = HINT_CUTOFF) -> None:
+    """ValueError naming the first key of ``table`` not in ``allowed``, the nearest
+    allowed one and all of them: ``[where] unknown key 'k' (did you mean ...); allowed: ...``."""
+    allowed = list(allowed)
+    for key in table:
+        if key not in allowed:
+            raise ValueError(f"[{where}] unknown key {key!r}{nearest_name(key, allowed, cutoff)}; "
+                             f"allowed: {', '.join(allowed)}")
+
+
+def from_table(cls, table: dict, where: str, required=(), cutoff: float = HINT_CUTOFF):
+    """A frozen dataclass ``cls`` from a TOML/dict table: unknown keys are a ValueError
+    (:func:`check_keys`), so is a missing ``required`` key; lists become tuples
+    (TOML has no tuples); the rest is ``cls``'s own validation."""
+    check_keys(table, [f.name for f in dataclasses.fields(cls)], where, cutoff)
+    for key in required:
+        if key not in table:
+            raise ValueError(f"[{where}] missing required key {key!r}")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in table.items()})
 
 
 def _finite_positive(name: str, value: float) -> None:
@@ -170,19 +208,7 @@ class TunnelSpec:
     def from_dict(cls, table: dict[str, Any], where: str = "tunnel") -> "TunnelSpec":
         """Build from a dict/TOML table; an unknown key is a ValueError naming the
         key and the nearest valid one."""
-        names = [f.name for f in dataclasses.fields(cls)]
-        for key in table:
-            if key not in names:
-                raise ValueError(
-                    f"[{where}] unknown key {key!r}{nearest_name(key, names)}; "
-                    f"allowed: {', '.join(names)}"
-                )
-        if "length_m" not in table:
-            raise ValueError(f"[{where}] missing required key 'length_m'")
-        kw = dict(table)
-        if "centerline" in kw:
-            kw["centerline"] = tuple(kw["centerline"])
-        return cls(**kw)
+        return from_table(cls, table, where, required=("length_m",))
 
     def to_toml(self) -> str:
         """The spec as a TOML document (floats written exactly, by repr)."""

@@ -1,11 +1,14 @@
 """The ``tunnel-twin`` command line.
 
-Subcommands so far: ``presets`` (the tunnel presets as TOML), ``network`` (build a
-preset's or a TOML file's SUMO network and print its path), ``demo`` (build the
-three presets and run 60 s of traffic in each, printing a summary), ``model``
-(the detector's segmented tunnel model as JSON) and ``detect`` (run a detector
-method on a recorded points table). The twin issue adds ``run``, ``compare``,
-``suite``, ``plot``.
+Subcommands: ``demo`` (build the three presets and run 60 s of traffic in each),
+``presets`` (the tunnel presets as TOML), ``network`` (build a preset's or a TOML
+file's SUMO network and print its path), ``run`` (a scenario's run directory),
+``compare`` (run a scenario and print the method table), ``suite`` (every scenario
+of a folder against its [expect] bounds), ``plot`` (PNGs and a replay of a run
+directory), ``sweep`` and ``report`` (what-if sweeps and their tables with
+confidence intervals), ``coverage`` (coverage maps of radar poses), ``model`` (the
+detector's segmented tunnel model as JSON) and ``detect`` (a detector method on a
+recorded points table).
 """
 
 from __future__ import annotations

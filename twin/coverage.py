@@ -14,32 +14,36 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.colors import ListedColormap
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.colors import ListedColormap  # noqa: E402
+from radar_model import Radar, placement_pose
+from sumo_networks import geometry
+from sumo_networks.simulation import VEHICLE_STATE_DTYPE
+from sumo_networks.vtypes import vehicle_class
 
-from radar_model import Radar, placement_pose  # noqa: E402
-from sumo_networks import geometry  # noqa: E402
-from sumo_networks.simulation import VEHICLE_STATE_DTYPE  # noqa: E402
-from sumo_networks.vtypes import vehicle_class  # noqa: E402
-
-from .run import radar_road  # noqa: E402
-from .scenario import Scenario  # noqa: E402
+from .run import radar_road
+from .scenario import Scenario
 
 #: cell classes
 NONE, GHOST2, GHOST3, DIRECT = 0, 1, 2, 3
 LABELS = {NONE: "not seen", GHOST2: "order 2 only", GHOST3: "ghosts (order 3)", DIRECT: "direct"}
 
 
-def _vehicle(scn: Scenario, vid: str, vclass: str, s: float, n: float, heading_flip: float):
+#: Speed of the placed car and truck, m/s (~54 km/h: any speed above the static
+#: filter gives the same map; ideal mode has no noise).
+GRID_SPEED_MPS = 15.0
+
+
+def _vehicle(scn: Scenario, vid: str, vclass: str, s: float, n: float):
+    """A VEHICLE_STATE_DTYPE row: box centre at road frame (s, n), heading along +s."""
     c = vehicle_class(vclass)
     x, y = geometry.road_to_tunnel(scn.tunnel, s, n)
     _, _, h = geometry.centerline_at_s(scn.tunnel, s)
-    return (vid, vclass, float(x), float(y), float(h) + heading_flip, 15.0, 0.0, c.length_m,
+    return (vid, vclass, float(x), float(y), float(h), GRID_SPEED_MPS, 0.0, c.length_m,
             c.width_m, c.height_m, 0, s, n)
 
 
@@ -63,9 +67,9 @@ def coverage_map(scn: Scenario, truck_gap_m: float = 10.0, truck: str = "box_tru
         if not (0 <= s_car <= scn.tunnel.length_m):
             continue
         for n in np.arange(-half, half + 1e-9, n_step):
-            v = [_vehicle(scn, "car", "car", s_car, n, 0.0)]
+            v = [_vehicle(scn, "car", "car", s_car, n)]
             if 0 <= s_truck <= scn.tunnel.length_m:
-                v.append(_vehicle(scn, "truck", truck, s_truck, n, 0.0))
+                v.append(_vehicle(scn, "truck", truck, s_truck, n))
             st = np.zeros(len(v), VEHICLE_STATE_DTYPE)
             for i, r in enumerate(v):
                 st[i] = r
@@ -103,7 +107,8 @@ def compare_poses(scn: Scenario, poses: list[str], out_dir: str | Path, truck_ga
         s = replace(scn, radar_pose=placement_pose(scn.tunnel, p, height_m), placement=p)
         maps[p] = coverage_map(s, truck_gap_m)
         table.append({"pose": p, **shares(maps[p])})
-    fig, axes = plt.subplots(len(poses), 1, figsize=(10, 2.2 * len(poses)), squeeze=False)
+    fig = Figure(figsize=(10, 2.2 * len(poses)))
+    axes = fig.subplots(len(poses), 1, squeeze=False)
     cmap = ListedColormap(["#222222", "#e69138", "#3d85c6", "#93c47d"])
     for ax, (p, m) in zip(axes[:, 0], maps.items()):
         grid = m.pivot(index="n", columns="ds", values="cls")
@@ -115,11 +120,10 @@ def compare_poses(scn: Scenario, poses: list[str], out_dir: str | Path, truck_ga
                      f"ahead (white: occluded)", fontsize=9)
         ax.set_ylabel("lateral n (m)")
     axes[-1, 0].set_xlabel("distance from the radar along the road (m)")
-    handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i)) for i in range(4)]
+    handles = [Rectangle((0, 0), 1, 1, color=cmap(i)) for i in range(4)]
     fig.legend(handles, [LABELS[i] for i in range(4)], loc="upper right", fontsize=7, ncol=4)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.savefig(out / "coverage.png", dpi=90)
-    plt.close(fig)
     t = pd.DataFrame(table)
     t.to_csv(out / "coverage.csv", index=False)
     (out / "coverage.md").write_text(t.to_markdown(index=False, floatfmt=".3f") + "\n")

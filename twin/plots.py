@@ -1,21 +1,32 @@
-"""Plots of a run directory (PNG) and an animated bird's-eye replay (GIF)."""
+"""Plots of a run directory (PNG) and an animated bird's-eye replay (GIF).
+
+Figures are :class:`matplotlib.figure.Figure` objects made directly, never through
+pyplot: no backend is chosen or switched at import, nothing needs a display, and no
+figure is left registered between plots (the twin's other plotting modules use
+:func:`subplots` too).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
-
-from sumo_networks import TunnelSpec, geometry  # noqa: E402
+from sumo_networks import TunnelSpec, geometry
 
 COLORS = {"raw": "#888888", "ghost_removal": "#d9a400", "least_distance": "#6aa84f",
           "least_path_loss": "#3d85c6", "curve_model": "#8e7cc3", "mmtunnel": "#cc0000"}
+
+
+def subplots(figsize: tuple[float, float]) -> tuple[Figure, Axes]:
+    """A figure of ``figsize`` (inches) with one axes, outside pyplot (headless; saved
+    with the Agg renderer by ``fig.savefig``)."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.add_subplot()
 
 
 def _outline(ax, spec: TunnelSpec, s_lo: float, s_hi: float) -> None:
@@ -69,14 +80,13 @@ def bird_eye(run_dir: Path, summary: dict, truth, points, corrections, detection
         inr = truth[truth["in_region"]]
         score = inr.groupby("frame")["occluded"].sum() * 100 + inr.groupby("frame").size()
         frame = int(score.idxmax()) if len(score) else 0
-    fig, ax = plt.subplots(figsize=(12, 4.5))
+    fig, ax = subplots(figsize=(12, 4.5))
     _draw_frame(ax, spec, frame, truth, points, corrections, detections, method, (0, 400))
     ax.set_title(f"{summary['scenario']}: frame {frame} ({method})")
     ax.legend(loc="upper left", fontsize=7, ncol=5)
     out = Path(run_dir) / "bird_eye.png"
     fig.tight_layout()
     fig.savefig(out, dpi=90)
-    plt.close(fig)
     return out
 
 
@@ -85,7 +95,7 @@ def method_bars(run_dir: Path, summary: dict) -> Path:
     methods = list(summary["methods"])
     vals = np.array([[summary["methods"][m][k] or 0 for k in ("precision", "recall", "f1")]
                      for m in methods])
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = subplots(figsize=(9, 4))
     w = 0.27
     for i, k in enumerate(("precision", "recall", "F1")):
         ax.bar(np.arange(len(methods)) + (i - 1) * w, vals[:, i], w, label=k)
@@ -96,13 +106,12 @@ def method_bars(run_dir: Path, summary: dict) -> Path:
     out = Path(run_dir) / "methods.png"
     fig.tight_layout()
     fig.savefig(out, dpi=90)
-    plt.close(fig)
     return out
 
 
 def f1_by(run_dir: Path, summary: dict, key: str, xlabel: str, name: str) -> Path:
     """F1 per method against range bin (mmTunnel Fig. 16) or vehicles in range (Fig. 15)."""
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = subplots(figsize=(8, 4))
     for m, v in summary["methods"].items():
         bins = list(v[key])
         ax.plot(bins, [v[key][b]["f1"] if v[key][b]["f1"] is not None else np.nan for b in bins],
@@ -115,7 +124,6 @@ def f1_by(run_dir: Path, summary: dict, key: str, xlabel: str, name: str) -> Pat
     out = Path(run_dir) / name
     fig.tight_layout()
     fig.savefig(out, dpi=90)
-    plt.close(fig)
     return out
 
 
@@ -124,7 +132,7 @@ def replay(run_dir: Path, summary: dict, truth, points, corrections, detections,
     """An animated bird's-eye replay of the run (GIF), every ``every``-th frame."""
     spec = TunnelSpec.from_dict({k: v for k, v in summary["tunnel"].items() if k != "x_end"})
     frames = sorted(truth["frame"].unique())[::every][:max_frames]
-    fig, ax = plt.subplots(figsize=(10, 3.6))
+    fig, ax = subplots(figsize=(10, 3.6))
 
     def draw(f):
         ax.clear()
@@ -135,7 +143,6 @@ def replay(run_dir: Path, summary: dict, truth, points, corrections, detections,
     anim = FuncAnimation(fig, draw, frames=frames, blit=False)
     out = Path(run_dir) / "replay.gif"
     anim.save(out, writer=PillowWriter(fps=10 // every))
-    plt.close(fig)
     return out
 
 

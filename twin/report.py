@@ -8,16 +8,13 @@ import json
 import math
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import pandas as pd
+from scipy import stats
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from scipy import stats  # noqa: E402
-
-from .scoring import prf  # noqa: E402
-from .sweep import rebuild_results  # noqa: E402
+from .plots import subplots
+from .scoring import prf
+from .sweep import rebuild_results
 
 
 def ci95(x: np.ndarray) -> tuple[float, float, int]:
@@ -138,7 +135,7 @@ def make_report(sweep_dir: str | Path, methods: list[str] | None = None) -> Path
         for m in methods:
             lines += [f"- {s}" for s in significant_differences(ok, metric, m)]
     for field, xlabel in (("by_count", "vehicles in range"), ("by_range", "range (m)")):
-        fig, ax = plt.subplots(figsize=(8, 4))
+        fig, ax = subplots(figsize=(8, 4))
         for m in methods[-2:]:
             for label, curve in _binned(out, ok, field, m).items():
                 bins = sorted(curve, key=lambda b: float(str(b).split("-")[0].rstrip("+")))
@@ -149,7 +146,6 @@ def make_report(sweep_dir: str | Path, methods: list[str] | None = None) -> Path
         ax.legend(fontsize=6)
         fig.tight_layout()
         fig.savefig(rep / f"f1_{field}.png", dpi=90)
-        plt.close(fig)
     (rep / "report.md").write_text("\n".join(lines) + "\n")
     return rep / "report.md"
 
@@ -158,7 +154,7 @@ def _bar(path: Path, t: pd.DataFrame, methods: list[str], metric: str) -> None:
     labels = [", ".join(str(v) for k, v in r.items()
                         if k not in methods and not k.endswith("±95%") and k != "seeds")
               for r in t.to_dict("records")]
-    fig, ax = plt.subplots(figsize=(max(6, 0.8 * len(labels) * len(methods) / 2), 4))
+    fig, ax = subplots(figsize=(max(6, 0.8 * len(labels) * len(methods) / 2), 4))
     w = 0.8 / len(methods)
     x = np.arange(len(labels))
     for i, m in enumerate(methods):
@@ -168,4 +164,3 @@ def _bar(path: Path, t: pd.DataFrame, methods: list[str], metric: str) -> None:
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
-    plt.close(fig)

@@ -44,12 +44,11 @@ Unknown keys are an error naming the key and the nearest valid one.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import detector
 from detector import Algorithm
@@ -57,6 +56,8 @@ from radar_model import RadarPose, RadarSpec, placement_pose
 from radar_model.spec import PLACEMENTS
 from sumo_networks import (Demand, Flow, Incident, LaneClosure, ScriptedVehicle, SpeedLimit,
                            StopAndGo, TunnelSpec, preset)
+from sumo_networks.spec import (NAME_HINT_CUTOFF, TABLE_KEY_HINT_CUTOFF, check_keys,
+                                from_table, nearest_name)
 
 TOP_KEYS = ("name", "seed", "duration_s", "description", "tunnel", "radar", "traffic",
             "detector", "expect")
@@ -70,6 +71,13 @@ EVENT_KINDS = {"speed_limit": SpeedLimit, "lane_closure": LaneClosure,
 METRICS = ("f1", "precision", "recall", "occluded_recall", "occluded_recall_reachable",
            "ghost_in_box", "mota", "idf1")
 EXPECT_KEYS = tuple(f"{m}_{b}" for m in METRICS for b in ("min", "max")) + ("f1_order",)
+DETECTOR_CALIBRATION_KEYS = ("radius_m", "center_height_m", "x", "y", "z", "yaw")
+#: Longest scenario, s (2 h: covers a day's peak; assumption, keeps a suite practical).
+MAX_DURATION_S = 7200
+#: Seeds are integers in [0, SEED_LIMIT) (SUMO's --seed is a 32-bit signed int).
+SEED_LIMIT = 2**31
+#: Mounting height of a placed radar when [radar] names none, m (mmTunnel Section 3.1).
+DEFAULT_RADAR_HEIGHT_M = 5.1
 
 
 class ScenarioError(ValueError):
@@ -77,12 +85,10 @@ class ScenarioError(ValueError):
 
 
 def _unknown(keys, allowed, where: str, source: str) -> None:
-    for k in keys:
-        if k not in allowed:
-            close = difflib.get_close_matches(k, list(allowed), n=1, cutoff=0.4)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ScenarioError(f"{source}: [{where}] unknown key {k!r}{hint}; allowed: "
-                                f"{', '.join(allowed)}")
+    try:
+        check_keys(keys, allowed, where, TABLE_KEY_HINT_CUTOFF)
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -141,28 +147,63 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:
 
 
 def _build(data: dict, source: str) -> Scenario:
-    name = data.get("name") or Path(source).stem
-    seed = data.get("seed", 0)
-    if not (isinstance(seed, int) and not isinstance(seed, bool) and 0 <= seed < 2**31):
+    """The scenario of a table whose top-level keys are known: one parser per table,
+    in the order the errors are reported."""
+    seed = _seed(data.get("seed", 0), source)
+    duration = _duration(data.get("duration_s"), source)
+    tunnel = _tunnel(data.get("tunnel", {}))
+    radar = _radar(data.get("radar", {}), tunnel, source)
+    demand = _traffic(data.get("traffic", {}), tunnel, source)
+    det = _detector(data.get("detector", {}), source)
+    expect = _expect(data.get("expect", {}), set(det.methods) | {plugin_name(p) for p in
+                                                              det.plugins}, source)
+    return Scenario(name=data.get("name") or Path(source).stem, seed=seed,
+                    duration_s=float(duration), tunnel=tunnel, radar_spec=radar.spec,
+                    radar_pose=radar.pose, published_pose=radar.published,
+                    placement=radar.placement, demand=demand, methods=det.methods,
+                    plugins=det.plugins, algorithm=det.algorithm,
+                    calibration=det.calibration, expect=expect,
+                    radar_seed=int(radar.seed if radar.seed is not None else seed),
+                    source=source)
+
+
+def _seed(seed, source: str) -> int:
+    if not (isinstance(seed, int) and not isinstance(seed, bool) and 0 <= seed < SEED_LIMIT):
         raise ScenarioError(f"{source}: seed must be an integer in [0, 2^31), got {seed!r}")
-    duration = data.get("duration_s")
-    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and 0 < duration <= 7200):
-        raise ScenarioError(f"{source}: duration_s must be a number in (0, 7200] s, got "
-                            f"{duration!r}")
-    # tunnel
-    ttab = dict(data.get("tunnel", {}))
+    return seed
+
+
+def _duration(duration, source: str):
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration)
+            and 0 < duration <= MAX_DURATION_S):
+        raise ScenarioError(f"{source}: duration_s must be a number in (0, {MAX_DURATION_S}] s, "
+                            f"got {duration!r}")
+    return duration
+
+
+def _tunnel(table: dict) -> TunnelSpec:
+    """[tunnel]: a preset and/or TunnelSpec fields (overriding the preset's)."""
+    ttab = dict(table)
     pname = ttab.pop("preset", None)
     if pname is not None:
-        base = preset(pname).to_dict()
-        tunnel = TunnelSpec.from_dict(base | ttab, where="tunnel")
-    else:
-        tunnel = TunnelSpec.from_dict(ttab, where="tunnel")
-    # radar
-    rtab = dict(data.get("radar", {}))
+        return TunnelSpec.from_dict(preset(pname).to_dict() | ttab, where="tunnel")
+    return TunnelSpec.from_dict(ttab, where="tunnel")
+
+
+class _Radar(NamedTuple):
+    spec: RadarSpec
+    pose: RadarPose
+    published: RadarPose
+    placement: str
+    seed: Any          # [radar] seed as written (None: the scenario's)
+
+
+def _radar(table: dict, tunnel: TunnelSpec, source: str) -> _Radar:
+    """[radar]: RadarSpec overrides, a placement or an explicit pose, calibration."""
+    rtab = dict(table)
     spec_fields = [f.name for f in dataclasses.fields(RadarSpec)]
     _unknown(rtab, RADAR_KEYS + tuple(spec_fields), "radar", source)
-    spec_kw = {k: rtab[k] for k in spec_fields if k in rtab}
-    radar_spec = RadarSpec(**spec_kw)
+    radar_spec = RadarSpec(**{k: rtab[k] for k in spec_fields if k in rtab})
     explicit = [k for k in ("x", "y", "z", "yaw") if k in rtab]
     placement = rtab.get("placement", "entrance" if not explicit else "explicit")
     if explicit:
@@ -172,11 +213,11 @@ def _build(data: dict, source: str) -> Scenario:
         pose = RadarPose(*(float(rtab[k]) for k in ("x", "y", "z", "yaw")))
     else:
         if placement not in PLACEMENTS:
-            close = difflib.get_close_matches(str(placement), PLACEMENTS, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            hint = nearest_name(str(placement), PLACEMENTS, NAME_HINT_CUTOFF)
             raise ScenarioError(f"{source}: [radar] placement {placement!r}{hint}; allowed: "
                                 f"{', '.join(PLACEMENTS)} or an explicit x, y, z, yaw")
-        pose = placement_pose(tunnel, placement, float(rtab.get("height_m", 5.1)),
+        pose = placement_pose(tunnel, placement,
+                              float(rtab.get("height_m", DEFAULT_RADAR_HEIGHT_M)),
                               rtab.get("wall_offset_m"))
     # the radar's own calibration error: it publishes its points through a pose off
     # the true one by these amounts (m, m, rad); the detector believes that pose too
@@ -184,8 +225,11 @@ def _build(data: dict, source: str) -> Scenario:
     _unknown(rcal, CALIBRATION_KEYS, "radar.calibration", source)
     published = RadarPose(pose.x + float(rcal.get("x", 0.0)), pose.y + float(rcal.get("y", 0.0)),
                           pose.z, pose.yaw + float(rcal.get("yaw", 0.0)))
-    # traffic
-    traffic = data.get("traffic", {})
+    return _Radar(radar_spec, pose, published, placement, rtab.get("seed"))
+
+
+def _traffic(traffic: dict, tunnel: TunnelSpec, source: str) -> Demand:
+    """[traffic]: scripted vehicles, Poisson flows and events, validated on the tunnel."""
     _unknown(traffic, TRAFFIC_KEYS, "traffic", source)
     vehicles = tuple(_entry(ScriptedVehicle, v, f"traffic.vehicle[{i}]", source)
                      for i, v in enumerate(traffic.get("vehicle", [])))
@@ -207,14 +251,23 @@ def _build(data: dict, source: str) -> Scenario:
     demand.validate(tunnel)
     if not vehicles and not flows and not any(isinstance(e, Incident) for e in events):
         raise ScenarioError(f"{source}: [traffic] has no vehicle, flow or incident")
-    # detector
-    dtab = data.get("detector", {})
+    return demand
+
+
+class _Detector(NamedTuple):
+    methods: tuple[str, ...]
+    plugins: tuple[str, ...]
+    algorithm: Algorithm
+    calibration: dict
+
+
+def _detector(dtab: dict, source: str) -> _Detector:
+    """[detector]: methods, plugins (loaded to check them), algorithm, calibration."""
     _unknown(dtab, DETECTOR_KEYS, "detector", source)
     methods = tuple(dtab.get("methods", detector.METHODS))
     for m in methods:
         if m not in detector.METHODS:
-            close = difflib.get_close_matches(m, detector.METHODS, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            hint = nearest_name(m, detector.METHODS, NAME_HINT_CUTOFF)
             raise ScenarioError(f"{source}: [detector] unknown method {m!r}{hint}; allowed: "
                                 f"{', '.join(detector.METHODS)}")
     plugins = tuple(dtab.get("plugins", ()))
@@ -222,12 +275,14 @@ def _build(data: dict, source: str) -> Scenario:
         load_plugin(p, source)
     algorithm = Algorithm.from_dict(dtab.get("algorithm", {}), where="detector.algorithm")
     calibration = dict(dtab.get("calibration", {}))
-    allowed_cal = ("radius_m", "center_height_m", "x", "y", "z", "yaw")
-    _unknown(calibration, allowed_cal, "detector.calibration", source)
-    # expect
-    expect = dict(data.get("expect", {}))
+    _unknown(calibration, DETECTOR_CALIBRATION_KEYS, "detector.calibration", source)
+    return _Detector(methods, plugins, algorithm, calibration)
+
+
+def _expect(table: dict, names: set[str], source: str) -> dict:
+    """[expect]: bounds per metric and method, each naming methods the scenario runs."""
+    expect = dict(table)
     _unknown(expect, EXPECT_KEYS, "expect", source)
-    names = set(methods) | {plugin_name(p) for p in plugins}
     for k, v in expect.items():
         if k == "f1_order":
             bad = [m for m in v if m not in names]
@@ -239,19 +294,12 @@ def _build(data: dict, source: str) -> Scenario:
         if bad:
             raise ScenarioError(f"{source}: [expect] {k} names method(s) {bad} not run by "
                                 f"this scenario (methods: {sorted(names)})")
-    return Scenario(name=name, seed=seed, duration_s=float(duration), tunnel=tunnel,
-                    radar_spec=radar_spec, radar_pose=pose, published_pose=published,
-                    placement=placement, demand=demand,
-                    methods=methods, plugins=plugins, algorithm=algorithm,
-                    calibration=calibration, expect=expect,
-                    radar_seed=int(rtab.get("seed", seed)), source=source)
+    return expect
 
 
 def _entry(cls, table: dict, where: str, source: str):
-    names = [f.name for f in dataclasses.fields(cls)]
-    _unknown(table, names, where, source)
     try:
-        return cls(**table)
+        return from_table(cls, table, where, cutoff=TABLE_KEY_HINT_CUTOFF)
     except TypeError as exc:
         raise ScenarioError(f"{source}: [{where}] {exc}") from None
 
