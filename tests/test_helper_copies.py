@@ -42,6 +42,8 @@ HINT_CASES = [
     ("lane_wdth", ["lane_width_m", "lanes"], 0.0),
     ("lane_wdth", ["lane_width_m", "lanes"], 1.0),
     ("curve", ["curve_model", "least_distance"], 0.6),
+    ("ab", ["ax"], sp.HINT_CUTOFF),                     # ratio exactly 0.5
+    ("lanes_m", ["lanes", "lane_width_m"], sp.HINT_CUTOFF),
 ]
 
 
