@@ -45,6 +45,13 @@ SURFACE_OFFSET_M = 0.02
 #: occluded", mmTunnel Section 4: read as less than a quarter in direct view).
 OCCLUDED_BELOW = 0.25
 
+# -- the tunnel surface ---------------------------------------------------------------
+
+#: Default largest image-point error of the faceted wall, m: the E_c and E_p of
+#: mmTunnel Eq. 4 (surface.build_facets); an eighth of the 2 m range resolution, so
+#: facetting moves a ghost far less than a range cell (assumption).
+FACET_MAX_ERROR_M = 0.25
+
 # -- the inner wall of a curve (radar._tunnel_blocked) -------------------------------
 
 #: Fractions along a leg at which it is tested against the tunnel's circle

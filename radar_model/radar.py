@@ -55,8 +55,8 @@ from sumo_networks import geometry
 from sumo_networks.spec import TunnelSpec
 
 from .constants import (C4PI_DB, CELL_KEY_BITS, CLUTTER_EXCESS_DB, CLUTTER_MAX_SPEED_MPS,
-                        CLUTTER_MIN_SPEED_MPS, LEG_SAMPLES, MAX_YAW_OFF_ROAD_RAD, OCCLUDED_BELOW,
-                        POWER_FLOOR, WALL_CLEARANCE_M)
+                        CLUTTER_MIN_SPEED_MPS, FACET_MAX_ERROR_M, LEG_SAMPLES,
+                        MAX_YAW_OFF_ROAD_RAD, OCCLUDED_BELOW, POWER_FLOOR, WALL_CLEARANCE_M)
 from .paths import mirror_vectors, specular_points
 from .scene import aspect_gain, scattering_centres, segments_blocked
 from .spec import RadarPose, RadarSpec
@@ -187,7 +187,7 @@ class Radar:
     """
 
     def __init__(self, tunnel: TunnelSpec, spec: RadarSpec, pose: RadarPose, seed: int = 0,
-                 facets: Facets | None = None, max_error_m: float = 0.25,
+                 facets: Facets | None = None, max_error_m: float = FACET_MAX_ERROR_M,
                  published_pose: RadarPose | None = None):
         self.tunnel, self.spec, self.pose, self.seed = tunnel, spec, pose, int(seed)
         #: the pose the radar believes it has (its calibration): measured range and

@@ -36,6 +36,9 @@ LABELS = {NONE: "not seen", GHOST2: "order 2 only", GHOST3: "ghosts (order 3)", 
 #: Speed of the placed car and truck, m/s (~54 km/h: any speed above the static
 #: filter gives the same map; ideal mode has no noise).
 GRID_SPEED_MPS = 15.0
+#: The grid's lateral extent stops this far inside the carriageway's edges, m (a car's
+#: centre can be no nearer the edge than ~its half-width, 0.9 m).
+GRID_EDGE_MARGIN_M = 1.0
 
 
 def _vehicle(scn: Scenario, vid: str, vclass: str, s: float, n: float):
@@ -57,7 +60,7 @@ def coverage_map(scn: Scenario, truck_gap_m: float = 10.0, truck: str = "box_tru
     radar = Radar(scn.tunnel, replace(scn.radar_spec, ideal=True), scn.radar_pose)
     s_radar, direction = radar_road(scn)
     lo, hi = scn.algorithm.sensing_m
-    half = scn.tunnel.road_width_m / 2 - 1.0
+    half = scn.tunnel.road_width_m / 2 - GRID_EDGE_MARGIN_M
     car_len = vehicle_class("car").length_m
     t_len = vehicle_class(truck).length_m
     rows = []
