@@ -366,7 +366,8 @@ def direct_paths(sc: Scatterers, spec: RadarSpec) -> Paths:
 def order3_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec) -> Paths:
     """Order 3, type 2: radar -> Q -> P -> Q -> radar (the mirror image P'), both
     legs clear. Specular: SNR_ref + sigma + gains - 40 log(|P'-R|/R_ref) - 2 loss;
-    relay: two relay scatterers, - 20 log(a^2 b^2 / R_ref^4)."""
+    relay: two relay scatterers on the four legs a, b, b, a (a = |RQ|, b = |QP|),
+    - 10 log(a^2 b^2 b^2 a^2 / R_ref^4) (Mosaic Eq. 1)."""
     k = np.flatnonzero(bn.clear)
     i, ref = bn.ip[k], spec.range_ref_m
     if spec.wall_model == "specular":
@@ -374,7 +375,7 @@ def order3_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec) -> Paths:
                - 40 * np.log10(bn.range[k] / ref) - 2 * bn.loss_db[k])
     else:
         snr = (spec.snr_ref_db + sc.sig_db[i] + bn.gain_q_db[k] + 2 * _relay_db(bn, spec)[k]
-               - 20 * np.log10(bn.a_len[k] ** 2 * bn.b_len[k] ** 2 / ref**4))
+               - 10 * np.log10((bn.a_len[k] * bn.b_len[k]) ** 4 / ref**4))
     return Paths.of(i, bn.range[k], bn.azimuth[k], bn.v_d[k], snr, 3, 2, bn.facet[k], bn.q[k])
 
 

@@ -211,7 +211,6 @@ def test_snr_and_range_of_every_order_from_path_lengths_and_wall_loss(spec):
     assert np.all(r_q >= spec.radius_m - 0.25 - sagitta - 1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason="order-3 relay spreading uses R_ref^8: fix pending")
 def test_relay_wall_model_is_mosaic_eq1_with_the_wall_as_a_fresnel_zone_scatterer():
     """Mosaic Eq. 1 literally, the wall at Q a scatterer of RCS sigma_r = pi lambda a b /
     (a + b) * Gamma (first Fresnel zone area of the two legs a = |RQ|, b = |QP|):
