@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from .constants import (MIN_DX_M, MIN_SLOPE, NEWTON_CONVERGED_M, NEWTON_ITERATIONS,
+                        NEWTON_STEP_M)
 from .model import TunnelModel, cubic, cubic_curvature, cubic_slope
 from .params import Algorithm, DetectorRadar
 
@@ -196,7 +198,7 @@ def select(idx_ghost, tx, ty, l_path, n_ghosts: int, anchors: np.ndarray, d_max:
 
 
 def curve_tangents(model: TunnelModel, radar: DetectorRadar, gx, gy, d_reflect,
-                   side, iterations: int = 12):
+                   side, iterations: int = NEWTON_ITERATIONS):
     """Appendix A, Eq. 19-24: the centerline point S whose normal meets the radar-to-
     ghost line at lateral distance d from the curved centerline, on the ghost's side
     (``side`` +1 left, -1 right), by Newton's method.
@@ -215,7 +217,7 @@ def curve_tangents(model: TunnelModel, radar: DetectorRadar, gx, gy, d_reflect,
     """
     a = model.tunnel.centerline
     dx = gx - radar.x
-    dx = np.where(np.abs(dx) < 1e-9, 1e-9, dx)
+    dx = np.where(np.abs(dx) < MIN_DX_M, MIN_DX_M, dx)
     b1 = (gy - radar.y) / dx                                     # Eq. 19
     b0 = (radar.y * gx - gy * radar.x) / dx
     xs = 0.5 * (gx + radar.x)
@@ -224,10 +226,10 @@ def curve_tangents(model: TunnelModel, radar: DetectorRadar, gx, gy, d_reflect,
         root = np.sqrt(1 + m * m)
         g = (y - b1 * xs - b0) * root + side * d_reflect * (b1 * m + 1)
         dg = (m - b1) * root + (y - b1 * xs - b0) * m * k / root + side * d_reflect * b1 * k
-        step = g / np.where(np.abs(dg) < 1e-12, 1e-12, dg)
+        step = g / np.where(np.abs(dg) < MIN_SLOPE, MIN_SLOPE, dg)
         xs = xs - step
-        if np.all(np.abs(step) < 1e-9):
+        if np.all(np.abs(step) < NEWTON_STEP_M):
             break
     m_s = cubic_slope(a, xs)
     b_s = cubic(a, xs) - m_s * xs                                # Eq. 24
-    return m_s, b_s, np.abs(step) < 1e-6
+    return m_s, b_s, np.abs(step) < NEWTON_CONVERGED_M

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from .constants import CUT_TOL_M, CUT_XTOL_M, PATH_ANGLE_MARGIN
 from .params import Algorithm, DetectorTunnel
 
 
@@ -132,7 +133,7 @@ def build_model(tunnel: DetectorTunnel, algo: Algorithm) -> TunnelModel:
     # Eq. 2: theta = (2 pi - 2 arccos(H_center / R)) / N
     theta = span / n_sec
     dphi_lim = path_angle_limit(algo.l_max_m, algo.range_res_m)
-    dphi = math.radians(algo.path_angle_deg) if algo.path_angle_deg else dphi_lim * 0.999
+    dphi = math.radians(algo.path_angle_deg) if algo.path_angle_deg else dphi_lim * PATH_ANGLE_MARGIN
     # Eq. 4
     e_c = 2 * R * (math.sin(theta / 2) + math.sin(theta / 2) ** 2)
     e_p = algo.l_max_m * math.tan(dphi)
@@ -149,18 +150,18 @@ def build_model(tunnel: DetectorTunnel, algo: Algorithm) -> TunnelModel:
         return math.hypot(xb - xa, cubic(a, xb) - cubic(a, xa))
 
     cuts = [x0]
-    while cuts[-1] < x1 - 1e-9:
+    while cuts[-1] < x1 - CUT_TOL_M:
         xk, hk = cuts[-1], heading(cuts[-1])
         # the far end: L_max of chord, or the tunnel's end
         hi = x1 if chord_len(xk, x1) <= algo.l_max_m else brentq(
-            lambda x: chord_len(xk, x) - algo.l_max_m, xk, x1, xtol=1e-12)
+            lambda x: chord_len(xk, x) - algo.l_max_m, xk, x1, xtol=CUT_XTOL_M)
         # where the tangent has turned by exactly delta-phi, if before that
         xs = np.linspace(xk, hi, 200)
         turned = np.abs(np.arctan(cubic_slope(a, xs)) - hk) - dphi
         over = np.flatnonzero(turned >= 0)
         if len(over) and over[0] > 0:
             k = over[0]
-            hi = brentq(lambda x: abs(heading(x) - hk) - dphi, xs[k - 1], xs[k], xtol=1e-12)
+            hi = brentq(lambda x: abs(heading(x) - hk) - dphi, xs[k - 1], xs[k], xtol=CUT_XTOL_M)
         cuts.append(hi)
     px = np.array(cuts)
     py = cubic(a, px)

@@ -22,6 +22,8 @@ import numpy as np
 from sumo_networks import geometry
 from sumo_networks.spec import TunnelSpec
 
+from .constants import FACET_MAX_ERROR_M
+
 #: Power reflection loss of one specular bounce per wall material at 77 GHz, dB.
 #: Concrete: measured |Gamma|^2 of -5 to -8 dB at mm-wave near normal incidence
 #: (e.g. Langen et al., and the ITU-R P.2040 concrete model); steel ~0 dB.
@@ -117,7 +119,7 @@ class Facets:
         return mesh
 
 
-def build_facets(spec: TunnelSpec, max_error_m: float = 0.25, road: bool = False,
+def build_facets(spec: TunnelSpec, max_error_m: float = FACET_MAX_ERROR_M, road: bool = False,
                  s_range: tuple[float, float] | None = None) -> Facets:
     """Facets of the true surface of ``spec`` over ``s_range`` (default the tunnel).
 
