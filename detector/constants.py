@@ -7,10 +7,10 @@ from __future__ import annotations
 #: Floor on |x_ghost - x_radar| in Eq. 19's slope b1, m: a ghost straight across the
 #: tunnel from the radar (never in the sensing region, 50-350 m along the road).
 MIN_DX_M = 1e-9
-#: Floor on |g'(x_s)| in the Newton step on Eq. 23, m: a tangency (the line grazes
+#: Floor on |g'(x_s)| in the Newton step on Eq. 23 (dimensionless): a tangency (the line grazes
 #: the offset curve), where the step is undefined; the step then fails to converge.
 MIN_SLOPE = 1e-12
-#: Newton on Eq. 23 stops when every step is below this, m (1e-9 of a 100 m segment).
+#: Newton on Eq. 23 stops when every step is below this, m (a nanometre).
 NEWTON_STEP_M = 1e-9
 #: A (ghost, sector) solve counts as converged when its last step is below this, m:
 #: a millimetre, far below the radar's 2 m range resolution.

@@ -209,7 +209,6 @@ class Radar:
                 f"radar yaw={pose.yaw:.3f} rad faces away from the road (road heading "
                 f"{float(road_h):.3f} rad); allowed: within "
                 f"{math.degrees(MAX_YAW_OFF_ROAD_RAD):.0f} deg of the road, either way")
-        self.direction = 1.0 if look > 0 else -1.0   # +1 looks along +s
         self.facets = facets if facets is not None else build_facets(
             tunnel, max_error_m=max_error_m, road=spec.road_bounces)
         self._curved = not math.isinf(tunnel.min_curvature_radius_m)

@@ -14,8 +14,9 @@ import json
 import sys
 from pathlib import Path
 
-METHODS = ["raw", "ghost_removal", "least_distance", "least_path_loss", "curve_model",
-           "mmtunnel"]
+from detector import METHODS
+from twin.scoring import prf
+
 OCCLUSION = ["occlusion-curved-entrance", "occlusion-curved-exit",
              "occlusion-straight-entrance", "occlusion-straight-exit"]
 
@@ -35,14 +36,15 @@ def main(folder: str) -> None:
         tp = sum(m[k]["tp"] for m in runs.values())
         fp = sum(m[k]["fp"] for m in runs.values())
         fn = sum(m[k]["fn"] for m in runs.values())
-        p, r = tp / (tp + fp), tp / (tp + fn)
+        f = prf(tp, fp, fn)
         occ = [runs[n][k] for n in OCCLUSION if n in runs]
         o = (sum(x["occluded_recall"] * x["occluded_frames"] for x in occ)
              / sum(x["occluded_frames"] for x in occ))
         reach = [x for x in occ if x["occluded_reachable_frames"]]
         oreach = (sum(x["occluded_recall_reachable"] * x["occluded_reachable_frames"]
                       for x in reach) / sum(x["occluded_reachable_frames"] for x in reach))
-        print(f"| {k} | {p:.3f} | {r:.3f} | {2 * p * r / (p + r):.3f} | {o:.3f} | {oreach:.3f} |")
+        print(f"| {k} | {f['precision']:.3f} | {f['recall']:.3f} | {f['f1']:.3f} | {o:.3f} "
+              f"| {oreach:.3f} |")
 
 
 if __name__ == "__main__":

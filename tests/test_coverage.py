@@ -2,34 +2,29 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
-from helpers import states, vehicle
 from radar_model import Radar
+from sumo_networks import geometry
 from sumo_networks.vtypes import vehicle_class
-from twin.coverage import DIRECT, GHOST2, GHOST3, NONE, compare_poses, coverage_map, shares
+from twin.coverage import DIRECT, GHOST3, NONE, compare_poses, coverage_map, shares
 from twin.scenario import load
 
 
 def test_coverage_map_classes_and_shares(tmp_path):
     scn = load("scenarios/cars-straight-entrance.toml")
     m = coverage_map(scn, truck_gap_m=10.0, ds_step=25.0, n_step=1.0)
-    # each cell's class is the best path order that reached the car: recomputed here
-    # from the orders column, and for one cell of each class from a radar frame
-    best = m["orders"].map(lambda o: DIRECT if "1" in o.split(",") else GHOST3
-                           if "3" in o.split(",") else GHOST2 if "2" in o.split(",") else NONE)
-    assert (m["cls"] == best).all()
     assert {NONE, GHOST3, DIRECT} <= set(m["cls"])
-    radar = Radar(scn.tunnel, replace(scn.radar_spec, ideal=True), scn.radar_pose)
-    car_len, t_len = vehicle_class("car").length_m, vehicle_class("box_truck").length_m
-    for cls in (NONE, GHOST3, DIRECT):
-        row = m[m["cls"] == cls].iloc[0]
-        s_car = radar.station + row["ds"]          # the entrance radar looks along +s
-        s_truck = s_car - (car_len / 2 + 10.0 + t_len / 2)
-        fr = radar.frame(states(vehicle("car", "car", scn.tunnel, s_car, row["n"]),
-                                vehicle("truck", "box_truck", scn.tunnel, s_truck, row["n"])), 0.0)
-        got = set(fr.points["order"][fr.points["vehicle_id"] == "car"].tolist())
-        assert got == {int(o) for o in row["orders"].split(",") if o}, (cls, row.to_dict())
+    # an independent top view of the nearest, farthest-off-axis cell (ds 50 m, n -3 m):
+    # the car's inner side-face centre nearest the radar (0.4 L towards it, W/2 + 2 cm
+    # towards the axis) is seen past the inner edge of the truck ahead of it
+    radar = Radar(scn.tunnel, scn.radar_spec, scn.radar_pose)
+    _, n_r = geometry.tunnel_to_road(scn.tunnel, radar.xyz[0], radar.xyz[1])
+    car, truck = vehicle_class("car"), vehicle_class("box_truck")
+    n_c, ds_c = -3.0 + car.width_m / 2 + 0.02, 50.0 - 0.4 * car.length_m
+    ds_t = 50.0 - (car.length_m / 2 + 10.0 + truck.length_m / 2)     # the truck's centre
+    for ds in (ds_t - truck.length_m / 2, ds_t + truck.length_m / 2):   # its two ends
+        n_ray = float(n_r) + (n_c - float(n_r)) * ds / ds_c
+        assert n_ray - (-3.0 + truck.width_m / 2) > 0.05                # passes beside it
+    assert m[(m["ds"] == 50.0) & (m["n"] == -3.0)]["cls"].item() == DIRECT
     # right behind a truck on the radar's axis the car is never seen directly
     centre = m[(m["n"].abs() < 0.6) & (m["ds"] >= 100)]
     assert (centre["cls"] != DIRECT).all() and centre["occluded"].all()

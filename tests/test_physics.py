@@ -93,7 +93,7 @@ def test_scoring_rotates_errors_into_the_road_frame(heading_deg):
     along, across = 4.0, 1.2
     dx = along * math.cos(h) - across * math.sin(h)
     dy = along * math.sin(h) + across * math.cos(h)
-    assert abs(dy) > 1.5 or abs(dx) > 5.0 or abs(dx) > 1.5     # not a TP without rotation
+    assert abs(dy) > 1.5 or abs(dx) > 5.0                       # not a TP without rotation
     truth = _truth([[0, "c", "car", 100.0, 50.0, h, h, 100.0, 4.5, 1.8, False, True, 0]])
     s = score_method(truth, _dets([[0, 1, 100.0 + dx, 50.0 + dy, 100.0, True]]))
     assert s["tp"] == 1 and s["mota"] == pytest.approx(1.0, abs=0)
@@ -332,9 +332,10 @@ def test_curve_model_moves_ghosts_where_the_segment_model_does():
     assert np.median(gap) < 0.5 and np.quantile(gap, 0.9) < 2.0
     # and they are corrections: moved back into the lanes, off the ghost's place
     assert np.all(np.hypot(*(cur.corrected[moved_cur] - xyz[moved_cur, :2]).T) > 0.5)
-    in_lanes, _, _, _, _ = label_ghosts(detector.make("curve_model", params).model,
-                                        cur.corrected[moved_cur, 0], cur.corrected[moved_cur, 1])
-    assert not in_lanes.any()                  # every corrected ghost is inside the lanes
+    still_ghost, _, _, _, _ = label_ghosts(detector.make("curve_model", params).model,
+                                           cur.corrected[moved_cur, 0],
+                                           cur.corrected[moved_cur, 1])
+    assert not still_ghost.any()               # every corrected ghost is inside the lanes
 
 
 # -- the pipeline: anchors, inputs, the bridge -----------------------------------------

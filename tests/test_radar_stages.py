@@ -9,27 +9,21 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+import helpers
+
 from radar_model import Radar, RadarSpec, placement_pose
 from radar_model import radar as rm
 from radar_model.scene import scattering_centres
-from sumo_networks import geometry, preset
-from sumo_networks.simulation import VEHICLE_STATE_DTYPE
-from sumo_networks.vtypes import vehicle_class
+from sumo_networks import preset
 
 STRAIGHT, CURVED = preset("straight"), preset("curved")
 IDEAL = RadarSpec(ideal=True)
 
 
 def states(spec, rows):
-    """Vehicle states at road frame (s, n) heading along +s, 15 m/s."""
-    out = np.zeros(len(rows), VEHICLE_STATE_DTYPE)
-    for i, (vid, vclass, s, n) in enumerate(rows):
-        c = vehicle_class(vclass)
-        x, y = geometry.road_to_tunnel(spec, s, n)
-        _, _, h = geometry.centerline_at_s(spec, s)
-        out[i] = (vid, vclass, float(x), float(y), float(h), 15.0, 0.0, c.length_m, c.width_m,
-                  c.height_m, 0, s, n)
-    return out
+    """Vehicle states of (id, class, s, n) rows, heading along +s at 15 m/s."""
+    return helpers.states(*(helpers.vehicle(vid, vclass, spec, s, n)
+                            for vid, vclass, s, n in rows))
 
 
 CARS = [("a", "car", 100.0, -2.0), ("b", "box_truck", 140.0, 2.0), ("c", "car", 220.0, -2.0)]

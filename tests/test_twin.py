@@ -225,7 +225,7 @@ def test_a_run_killed_between_blocks_leaves_the_previous_run_intact(tmp_path, mo
         real_write(self, name, df)
 
     def frame(self, st, t):
-        if t > 1.55:                                       # frame 15: block 2 of 10 frames
+        if where == "loop" and t > 1.55:                   # frame 15: block 2 of 10 frames
             raise OSError("killed between blocks")
         return real_frame(self, st, t)
 

@@ -2,8 +2,8 @@
 
 Figures are :class:`matplotlib.figure.Figure` objects made directly, never through
 pyplot: no backend is chosen or switched at import, nothing needs a display, and no
-figure is left registered between plots (the twin's other plotting modules use
-:func:`subplots` too).
+figure is left registered between plots (twin.report and twin.coverage build
+theirs the same way).
 """
 
 from __future__ import annotations

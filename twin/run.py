@@ -247,7 +247,8 @@ def run(scn: Scenario, out_dir: str | Path | None = None, quiet: bool = True,
     staging folder, so a one-hour run keeps only one block of points in memory; truth
     and detections are read back for scoring, ghost_in_box is summed block by block.
     Then :func:`twin.rundir.land` renames everything into place, summary.json last.
-    If anything fails before that, ``out_dir`` is left exactly as it was."""
+    If anything fails before that, the files already in ``out_dir`` are left as they
+    were (a hard kill can leave a ``.writing-*`` staging folder beside them)."""
     from .scoring import add_ghost_counts, ghost_counts
 
     out = Path(out_dir) if out_dir is not None else None
