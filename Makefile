@@ -46,15 +46,15 @@ import json, pathlib, tomllib
 cfg = tomllib.loads(pathlib.Path("pyproject.toml").read_text())["tool"]["mutmut"]
 killed_codes, timeout_codes = {1, 3}, {36, 24, -24, 152, 255}
 tot = [0, 0, 0, 0]
-print(f"{'file':28s} {'mutants':>7s} {'killed':>6s} {'timeout':>7s} {'survived':>8s} {'score':>6s}")
+print(f"{'file':28s} {'mutants':>7s} {'killed':>6s} {'timeout':>7s} {'not killed':>10s} {'score':>6s}")
 for f in cfg["only_mutate"]:
     codes = list(json.loads(pathlib.Path("mutants", f + ".meta").read_text())["exit_code_by_key"].values())
     k = sum(c in killed_codes for c in codes)
     t = sum(c in timeout_codes for c in codes)
     row = [len(codes), k, t, len(codes) - k - t]
     tot = [a + b for a, b in zip(tot, row)]
-    print(f"{f:28s} {row[0]:7d} {row[1]:6d} {row[2]:7d} {row[3]:8d} {(k + t) / max(row[0], 1):6.1%}")
-print(f"{'total':28s} {tot[0]:7d} {tot[1]:6d} {tot[2]:7d} {tot[3]:8d} {(tot[1] + tot[2]) / max(tot[0], 1):6.1%}")
+    print(f"{f:28s} {row[0]:7d} {row[1]:6d} {row[2]:7d} {row[3]:10d} {(k + t) / max(row[0], 1):6.1%}")
+print(f"{'total':28s} {tot[0]:7d} {tot[1]:6d} {tot[2]:7d} {tot[3]:10d} {(tot[1] + tot[2]) / max(tot[0], 1):6.1%}")
 print("survivors: .venv/bin/mutmut results; one: .venv/bin/mutmut show NAME")
 endef
 export MUTATION_SCORE
