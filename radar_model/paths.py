@@ -349,7 +349,10 @@ def _branches(ip: np.ndarray, sector: np.ndarray, w_frac: np.ndarray):
     order = np.lexsort((sector, ip))
     ip_s, sec_s = ip[order], sector[order]
     new_run = np.ones(len(order), bool)
-    new_run[1:] = (ip_s[1:] != ip_s[:-1]) | (sec_s[1:] != sec_s[:-1] + 1) | (sec_s[1:] < 0)
+    # a road facet (sector -1) is a branch of its own: no run continues into or out of
+    # it (sorted, it sits just before the same scatterer's sector 0)
+    new_run[1:] = ((ip_s[1:] != ip_s[:-1]) | (sec_s[1:] != sec_s[:-1] + 1) | (sec_s[1:] < 0)
+                   | (sec_s[:-1] < 0))
     run = np.cumsum(new_run) - 1
     score = np.abs(w_frac[order] - 0.5)
     by_score = np.lexsort((score, run))
