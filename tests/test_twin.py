@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -293,10 +294,14 @@ def test_scenario_file_errors_name_the_file(tmp_path):
 # -- suites ------------------------------------------------------------------------------
 
 
-LIBRARY = scenario_files("scenarios")
+# collected without the suite's own lookup, so this module imports where the library
+# is absent (mutmut's copy of the tree); the test below checks both agree
+LIBRARY = sorted(p for p in (Path(__file__).resolve().parents[1] / "scenarios").glob("*.toml")
+                 if not p.name.startswith("_"))
 
 
 def test_the_library_holds_its_19_scenarios():
+    assert LIBRARY == [p.resolve() for p in scenario_files("scenarios")]
     assert [p.stem for p in LIBRARY][:2] == ["cars-curved-entrance", "cars-curved-exit"]
     assert len(LIBRARY) == 19
 
@@ -391,7 +396,6 @@ def test_radar_calibration_error_in_a_scenario(tmp_path):
 
 def test_the_readme_scenario_example_is_valid():
     import re
-    from pathlib import Path
 
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     block = re.search(r"### Writing a scenario\s+```toml\n(.*?)```", text, re.S).group(1)
