@@ -432,3 +432,14 @@ def test_a_scenario_calibration_reaches_the_detector_at_run_time(monkeypatch):
         assert p.tunnel.radius_m == pytest.approx(scn.tunnel.radius_m + 0.2, abs=1e-12)
         assert p.radar.x == pytest.approx(pub.x + 0.5, abs=1e-12)
         assert p.radar.yaw == pytest.approx(pub.yaw, abs=1e-12)
+
+
+@pytest.mark.parametrize("orders", [(1,), (2,), (3,), (1, 2), (1, 3), (2, 3), (1, 2, 3)])
+def test_a_spec_reports_exactly_its_path_orders(orders):
+    spec = STRAIGHT
+    radar = Radar(spec, RadarSpec(ideal=True, orders=orders), placement_pose(spec, "entrance"))
+    pts = radar.frame(traffic(spec, n=12, seed=1), 0.0).points
+    assert set(pts["order"].tolist()) == set(orders)
+    if 2 in orders:     # both types of the bistatic bounce, one of each per path
+        assert (pts["type"][pts["order"] == 2] == 1).sum() == (pts["type"][pts["order"] == 2]
+                                                               == 2).sum() > 0
