@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import tomli_w
 
-from sumo_networks.spec import from_table, nearest_name
+from sumo_networks.spec import NAME_HINT_CUTOFF, from_table, nearest_name
 
 from .constants import SPEED_OF_LIGHT_MPS, WALL_INSET_M
 
@@ -163,7 +163,7 @@ def placement_pose(spec, placement: str, height_m: float = 5.1,
 
     if placement not in PLACEMENTS:
         raise ValueError(f"radar placement must be one of {PLACEMENTS}, got "
-                         f"{placement!r}{nearest_name(str(placement), PLACEMENTS)}")
+                         f"{placement!r}{nearest_name(str(placement), PLACEMENTS, NAME_HINT_CUTOFF)}")
     if placement == "exit":
         s, n, flip = spec.length_m, 0.0, math.pi
     elif placement == "entrance":
