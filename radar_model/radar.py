@@ -65,12 +65,15 @@ from .surface import Facets, build_facets
 #: One row per reported point. x, y tunnel frame (m); v_d radial speed (m/s, negative
 #: approaching); snr_db; range (m), azimuth (rad, CCW from boresight) as measured;
 #: truth: vehicle_id ("" for clutter), order (0 clutter), type, facet (-1 none),
-#: sx, sy, sz scattering centre and qx, qy, qz specular point (NaN when none).
+#: sx, sy, sz scattering centre and qx, qy, qz specular point (NaN when none) of the
+#: path that gave the point most power; purity, that path's share of the power of all
+#: paths feeding the point (1 for an unmerged path), n_paths how many fed it (0 clutter).
 POINT_DTYPE = np.dtype([
     ("x", "f8"), ("y", "f8"), ("v_d", "f8"), ("snr_db", "f8"),
     ("range", "f8"), ("azimuth", "f8"),
     ("vehicle_id", "U32"), ("order", "i1"), ("type", "i1"), ("facet", "i4"),
     ("sx", "f8"), ("sy", "f8"), ("sz", "f8"), ("qx", "f8"), ("qy", "f8"), ("qz", "f8"),
+    ("purity", "f8"), ("n_paths", "i4"),
 ])
 
 _REQUIRED = ("x", "y", "heading", "speed", "length", "width", "height")
@@ -150,7 +153,9 @@ class Paths:
     labels (DESIGN.md); facet (K,) wall facet (-1 none); q (K, 3) specular point,
     tunnel frame, m (NaN when none); az_dep, az_arr (K,) rad, the direction the path
     leaves the radar in and the one it comes back from (equal for orders 1 and 3; an
-    order-2 path's differ - what a MIMO array measures of it, Mosaic Section 3).
+    order-2 path's differ - what a MIMO array measures of it, Mosaic Section 3);
+    p_dep, p_arr (K, 3) the far ends of the outgoing and returning radar legs (P or
+    Q), for the antenna pattern and the road lobing of each leg.
     """
 
     sc: np.ndarray
@@ -164,17 +169,22 @@ class Paths:
     q: np.ndarray
     az_dep: np.ndarray
     az_arr: np.ndarray
+    p_dep: np.ndarray
+    p_arr: np.ndarray
 
     @classmethod
     def of(cls, sc, range_m, azimuth, v_d, snr_db, order: int, typ: int, facet, q,
-           az_dep=None, az_arr=None) -> Paths:
-        """Paths of one kind: a single order and type for every row; departure and
-        arrival directions default to ``azimuth``."""
+           p_dep, az_dep=None, az_arr=None, p_arr=None) -> Paths:
+        """Paths of one kind: a single order and type for every row. ``p_dep``/``p_arr``
+        (K, 3): the first and last point the path touches away from the radar (the
+        end of its outgoing and of its returning radar leg), tunnel frame, m;
+        ``p_arr`` defaults to ``p_dep``, the directions to ``azimuth``."""
         az = np.asarray(azimuth, dtype=float)
         return cls(sc, range_m, azimuth, v_d, snr_db, np.full(len(sc), order, np.int8),
                    np.full(len(sc), typ, np.int8), facet, q,
                    az if az_dep is None else np.asarray(az_dep, dtype=float),
-                   az if az_arr is None else np.asarray(az_arr, dtype=float))
+                   az if az_arr is None else np.asarray(az_arr, dtype=float),
+                   p_dep, p_dep if p_arr is None else p_arr)
 
     @classmethod
     def concat(cls, parts: list[Paths]) -> Paths:
@@ -270,8 +280,12 @@ class Radar:
             return RadarFrame(t, np.zeros(0, POINT_DTYPE), np.asarray(ids), np.zeros(V),
                               np.zeros(V, bool))
         visible = visible_fraction(sc, V)
-        pts = measure(self.paths(sc, bounces), sc, ids, self.spec, self.rng(t),
-                      self.published_pose)
+        if self.spec.measurement == "array":
+            pts = measure_array(self.paths(sc, bounces), sc, ids, self.spec, self.rng(t),
+                                self.published_pose, self.xyz, self.pose.yaw)
+        else:
+            pts = measure(self.paths(sc, bounces), sc, ids, self.spec, self.rng(t),
+                          self.published_pose)
         return RadarFrame(t, pts, np.asarray(ids), visible, visible < OCCLUDED_BELOW)
 
     def rng(self, t: float) -> np.random.Generator:
@@ -368,7 +382,7 @@ def direct_paths(sc: Scatterers, spec: RadarSpec) -> Paths:
     snr = (spec.snr_ref_db + sc.sig_db[k] + _db(sc.proj[k] ** 2)
            - 40 * np.log10(sc.range[k] / spec.range_ref_m))
     return Paths.of(k, sc.range[k], sc.azimuth[k], sc.v_d[k], snr, 1, 0,
-                    np.full(len(k), -1), np.full((len(k), 3), np.nan))
+                    np.full(len(k), -1), np.full((len(k), 3), np.nan), sc.xyz[k])
 
 
 def order3_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec) -> Paths:
@@ -384,7 +398,8 @@ def order3_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec) -> Paths:
     else:
         snr = (spec.snr_ref_db + sc.sig_db[i] + bn.gain_q_db[k] + 2 * _relay_db(bn, spec)[k]
                - 10 * np.log10((bn.a_len[k] * bn.b_len[k]) ** 4 / ref**4))
-    return Paths.of(i, bn.range[k], bn.azimuth[k], bn.v_d[k], snr, 3, 2, bn.facet[k], bn.q[k])
+    return Paths.of(i, bn.range[k], bn.azimuth[k], bn.v_d[k], snr, 3, 2, bn.facet[k], bn.q[k],
+                    bn.q[k])
 
 
 def order2_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec) -> Paths:
@@ -411,10 +426,11 @@ def order2_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec) -> Paths:
         az1 = az2 = _mean_angle(az_p, az_i)
     # type 1 leaves towards Q (the image's direction) and comes back from P; type 2 the
     # reverse (DESIGN's labels): kept for a measurement that models the array
-    return Paths.concat([Paths.of(i, rng2, az1, vd2, snr, 2, 1, bn.facet[k], bn.q[k],
-                                  az_dep=az_i, az_arr=az_p),
-                         Paths.of(i, rng2, az2, vd2, snr, 2, 2, bn.facet[k], bn.q[k],
-                                  az_dep=az_p, az_arr=az_i)])
+    q, p = bn.q[k], sc.xyz[i]
+    return Paths.concat([Paths.of(i, rng2, az1, vd2, snr, 2, 1, bn.facet[k], q, q,
+                                  az_dep=az_i, az_arr=az_p, p_arr=p),
+                         Paths.of(i, rng2, az2, vd2, snr, 2, 2, bn.facet[k], q, p,
+                                  az_dep=az_p, az_arr=az_i, p_arr=q)])
 
 
 def _relay_db(bn: Bounces, spec: RadarSpec) -> np.ndarray:
@@ -457,6 +473,7 @@ def measure(paths: Paths, sc: Scatterers, ids: np.ndarray, spec: RadarSpec,
     out["sx"], out["sy"], out["sz"] = sc.xyz[si].T if len(idx) else ([], [], [])
     q = paths.q[idx]
     out["qx"], out["qy"], out["qz"] = q.T if len(idx) else ([], [], [])
+    out["purity"], out["n_paths"] = 1.0, 1
     if not spec.ideal:
         out = merge_cells(out, spec)
         out = np.concatenate([out, clutter(spec, rng)])
@@ -467,6 +484,135 @@ def measure(paths: Paths, sc: Scatterers, ids: np.ndarray, spec: RadarSpec,
     heading = cal.yaw + out["azimuth"]
     out["x"] = cal.x + out["range"] * np.cos(heading)
     out["y"] = cal.y + out["range"] * np.sin(heading)
+    return out
+
+
+def path_amplitudes(paths: Paths, n_scatterers: int, spec: RadarSpec, radar_xyz: np.ndarray,
+                    yaw: float, rng: np.random.Generator | None) -> np.ndarray:
+    """(K,) complex amplitude per virtual channel of every path, for measurement
+    "array" (radar_model.array.measure_paths; noise power 1 per channel and cell):
+
+        a = sqrt(SNR / M) exp(-j 2 pi L / lambda) sqrt(G_tx(dep) G_rx(arr)) F_dep F_arr g_s
+
+    SNR the path's mean SNR (radar equation, the beamformed peak of a matched
+    filter: M channels add coherently), L = 2 range its total length; G the one-way
+    antenna power patterns at the outgoing leg's departure and the returning leg's
+    arrival direction (antenna_pattern); F the road lobing of a radar leg
+    (road_lobing):
+
+        F = 1 + Gamma(psi) sqrt(G(el_road) / G(el)) (r1 / r2) exp(-j k (r2 - r1))
+
+    for a leg from the radar (height H) to the point X at height h and horizontal
+    distance d: r1 = |X - R|, r2 = sqrt(d^2 + (H + h)^2) the road-reflected ray (image
+    of X below the road), psi = atan((H + h) / d) its grazing angle, Gamma the Fresnel
+    coefficient of ITU-R P.2040 concrete in ``polarization`` (lobing.py; over a flat
+    road F_dep F_arr is exactly the two-ray field of lobing.two_ray_power). g_s: the
+    Swerling I draw CN(0, 1) of the path's scatterer, one per scatterer per frame,
+    shared by all its paths (None ``rng``: 1)."""
+    from .antenna import Beam, direction_angles
+    from .array import path_phase
+    from .lobing import fresnel_reflection, itu_permittivity
+
+    M = spec.array.n_tx * spec.array.n_rx
+    amp = np.sqrt(10.0 ** (paths.snr_db / 10.0) / M) * path_phase(2.0 * paths.range,
+                                                                   spec.carrier_hz)
+    if spec.antenna_pattern or spec.road_lobing:
+        tx = Beam(spec.tx_az_bw_rad, spec.tx_el_bw_rad, spec.tilt_rad)
+        rx = Beam(spec.rx_az_bw_rad, spec.rx_el_bw_rad, spec.tilt_rad)
+        H = float(radar_xyz[2])
+        k = 2 * math.pi / spec.wavelength_m
+        eps = itu_permittivity(spec.carrier_hz)
+        for beam, pt, az in ((tx, paths.p_dep, paths.az_dep), (rx, paths.p_arr, paths.az_arr)):
+            _, el = direction_angles(radar_xyz, yaw, pt)
+            g1 = beam.gain(az, el)
+            if spec.antenna_pattern:
+                amp = amp * np.sqrt(g1)
+            if spec.road_lobing:
+                h = np.maximum(pt[:, 2], 0.0)
+                d = np.hypot(pt[:, 0] - radar_xyz[0], pt[:, 1] - radar_xyz[1])
+                r1 = np.sqrt(d * d + (H - h) ** 2)
+                r2 = np.sqrt(d * d + (H + h) ** 2)
+                psi = np.arctan2(H + h, d)
+                gamma = fresnel_reflection(psi, eps, spec.polarization)
+                # r2 - r1 = 4 H h / (r1 + r2), without the cancellation
+                ratio = np.sqrt(beam.gain(az, -psi) / g1) if spec.antenna_pattern else 1.0
+                amp = amp * (1.0 + gamma * ratio * (r1 / r2)
+                             * np.exp(-1j * k * 4.0 * H * h / (r1 + r2)))
+    if rng is not None:
+        g = rng.standard_normal((n_scatterers, 2))
+        amp = amp * ((g[:, 0] + 1j * g[:, 1]) / math.sqrt(2.0))[paths.sc]
+    return amp
+
+
+def measure_array(paths: Paths, sc: Scatterers, ids: np.ndarray, spec: RadarSpec,
+                  rng: np.random.Generator, published_pose: RadarPose, radar_xyz: np.ndarray,
+                  yaw: float) -> np.ndarray:
+    """Measurement "array": what a MIMO FMCW radar of ``spec`` reports of ``paths``
+    (POINT_DTYPE rows, x, y through ``published_pose``). The paths' complex amplitudes
+    (path_amplitudes: Swerling I per scatterer, carrier phase, antenna pattern and
+    road lobing per leg) go through radar_model.array.measure_paths (coherent
+    range-Doppler cells per virtual channel, thermal noise, CA-CFAR, beamforming, up
+    to K angle peaks a cell); then the range gate, the static filter, the noise false
+    alarms of the cells that were not computed, and the max_points budget. Each
+    point's truth is its strongest path's (purity, n_paths as measure_paths gives
+    them). Draws from ``rng``, in order: fluctuation, channel noise, false alarms."""
+    from .array import measure_paths
+
+    aspec = spec.array_spec()
+    amp = path_amplitudes(paths, len(sc.xyz), spec, radar_xyz, yaw, rng)
+    pk = measure_paths(aspec, rng, paths.range, paths.v_d, paths.az_dep, paths.az_arr, amp)
+    pk = pk[(pk["range"] >= spec.min_range_m) & (pk["range"] <= spec.max_range_m)
+            & (np.abs(pk["v_d"]) >= spec.static_filter_mps)]
+    j = pk["path"]
+    si = paths.sc[j]
+    out = np.zeros(len(pk), POINT_DTYPE)
+    for name in ("range", "azimuth", "v_d", "snr_db", "purity", "n_paths"):
+        out[name] = pk[name]
+    out["vehicle_id"] = np.asarray(ids)[sc.owner[si]] if len(pk) else []
+    out["order"], out["type"], out["facet"] = paths.order[j], paths.type[j], paths.facet[j]
+    out["sx"], out["sy"], out["sz"] = sc.xyz[si].T if len(pk) else ([], [], [])
+    out["qx"], out["qy"], out["qz"] = paths.q[j].T if len(pk) else ([], [], [])
+    out = np.concatenate([out, array_false_alarms(spec, aspec, rng)])
+    if len(out) > spec.max_points:
+        out = out[np.argsort(-out["snr_db"], kind="stable")[:spec.max_points]]
+    cal = published_pose
+    heading = cal.yaw + out["azimuth"]
+    out["x"] = cal.x + out["range"] * np.cos(heading)
+    out["y"] = cal.y + out["range"] * np.sin(heading)
+    return out
+
+
+def array_false_alarms(spec: RadarSpec, aspec, rng: np.random.Generator) -> np.ndarray:
+    """Noise false alarms of the range-Doppler cells measure_paths did not compute
+    (POINT_DTYPE, no truth): the cells inside the range gate whose Doppler passes the
+    static filter, each a false alarm with probability pfa (CA-CFAR's design: the
+    alpha of array.cfar_alpha is exact for the M channels), a Poisson number of
+    them at cell centres uniform over those cells, one angle each (uniform in sin
+    over the field of view), SNR the threshold plus an exponential excess of mean 1
+    (the square-law tail). The few cells computed around the paths (a 5 x 5 block
+    about each) are counted as uncomputed: at most 25 x paths x pfa extra alarms
+    (~1e-2 a frame)."""
+    dr, dv = aspec.range_res_m, aspec.doppler_res_mps
+    nd = aspec.n_chirps
+    k_lo = math.ceil(spec.min_range_m / dr)
+    k_hi = math.floor(spec.max_range_m / dr)
+    v_bins = (np.arange(nd) - nd // 2) * dv
+    moving = np.flatnonzero(np.abs(v_bins) >= spec.static_filter_mps)
+    n_cells = max(k_hi - k_lo + 1, 0) * len(moving)
+    n = rng.poisson(spec.pfa * n_cells)
+    out = np.zeros(n, POINT_DTYPE)
+    if n == 0:
+        return out
+    out["range"] = rng.integers(k_lo, k_hi + 1, n) * dr
+    out["v_d"] = v_bins[moving[rng.integers(0, len(moving), n)]]
+    s = math.sin(spec.azimuth_fov_rad / 2)
+    out["azimuth"] = np.arcsin(rng.uniform(-s, s, n))
+    out["snr_db"] = spec.threshold_db + 10 * np.log10(1 + rng.exponential(1.0, n) /
+                                                       -math.log(spec.pfa))
+    out["facet"] = -1
+    for c in ("sx", "sy", "sz", "qx", "qy", "qz"):
+        out[c] = np.nan
+    out["purity"] = 1.0
     return out
 
 
@@ -492,6 +638,8 @@ def merge_cells(pts: np.ndarray, spec: RadarSpec) -> np.ndarray:
     for name in ("range", "azimuth", "v_d"):
         out[name] = np.bincount(inv, weights=w * pts[name]) / wsum
     out["snr_db"] = 10 * np.log10(wsum)
+    out["purity"] = w[first] / wsum
+    out["n_paths"] = np.bincount(inv, weights=pts["n_paths"]).astype(np.int32)
     return out[np.argsort(first)]
 
 
@@ -508,6 +656,7 @@ def clutter(spec: RadarSpec, rng: np.random.Generator) -> np.ndarray:
     out["facet"] = -1
     for c in ("sx", "sy", "sz", "qx", "qy", "qz"):
         out[c] = np.nan
+    out["purity"] = 1.0
     return out
 
 

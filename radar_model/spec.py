@@ -9,6 +9,7 @@ the figure is a typical data-sheet value, said so beside it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 from dataclasses import dataclass
@@ -17,7 +18,14 @@ import tomli_w
 
 from sumo_networks.spec import NAME_HINT_CUTOFF, from_table, nearest_name
 
+from .antenna import MAX_BEAMWIDTH_RAD, MAX_TILT_RAD
 from .constants import SPEED_OF_LIGHT_MPS, WALL_INSET_M
+
+#: Points mode's reference SNR, dB (1 m^2 at 100 m): gives ~19 dB at 350 m for a 10 m^2
+#: car (data-sheet detection of cars beyond 350 m); the twin's figure before issue 13
+#: (a point model's 12 independent centres per car are not one Swerling target, so the
+#: datasheet calibration of radar_model.datasheet does not hold for it).
+POINTS_SNR_REF_DB = 40.0
 
 
 # -- bounds on what drives a run's cost (README "Bounds") ---------------------------------
@@ -35,6 +43,43 @@ MAX_POINTS = 4096
 MAX_CLUTTER_PER_FRAME = 1000.0
 
 
+#: What a radar reports of its paths: "points" (every path a point, powers add in a fixed
+#: cell grid: the fast mode for big sweeps) or "array" (the coherent MIMO measurement
+#: chain of radar_model/array.py: range-Doppler cells, virtual array, CA-CFAR).
+MEASUREMENTS = ("points", "array")
+
+
+@dataclass(frozen=True)
+class ArrayLayout:
+    """[radar.array]: the MIMO layout and processing of measurement "array".
+
+    Defaults: the Huawei ASN850 sheet (radar_model/datasheets/asn850.toml, where each
+    figure's source or assumption is given): 6 TX x 8 RX TDM-MIMO, RX at lambda/2, TX
+    4 lambda apart (a filled 48-element virtual array, Rayleigh resolution 2.39 deg),
+    256 chirps per TX. The waveform's other figures come from RadarSpec (carrier,
+    range_res_m -> bandwidth, doppler_res_mps -> chirp period, max_range_m,
+    azimuth_fov_rad, pfa); see radar_model.array.ArraySpec for each field's meaning.
+    """
+
+    n_tx: int = 6
+    n_rx: int = 8
+    rx_spacing_wl: float = 0.5
+    tx_spacing_wl: float | None = None   # None: n_rx * rx_spacing_wl (filled; 4.0 for 6 x 8)
+    n_chirps: int = 256
+    range_window: str = "hann"
+    doppler_window: str = "hann"
+    angle_window: str = "hamming"
+    angle_fft_size: int = 64
+    cfar_guard: int = 2
+    cfar_train: int = 4
+    max_peaks_per_cell: int = 2
+
+    def __post_init__(self):
+        if self.tx_spacing_wl is None and isinstance(self.n_rx, int) and isinstance(
+                self.rx_spacing_wl, (int, float)):
+            object.__setattr__(self, "tx_spacing_wl", self.n_rx * self.rx_spacing_wl)
+
+
 @dataclass(frozen=True)
 class RadarSpec:
     """What the radar can do. Lengths m, angles rad, speeds m/s, powers dB.
@@ -46,8 +91,11 @@ class RadarSpec:
     """
 
     carrier_hz: float = 77e9              # 76-81 GHz automotive/traffic band
-    snr_ref_db: float = 40.0              # 1 m^2 at 100 m; gives ~19 dB at 350 m (data-sheet
-    range_ref_m: float = 100.0            # detection of cars beyond 350 m)
+    # 1 m^2 at 100 m. None: points mode POINTS_SNR_REF_DB; array mode the value at which
+    # this spec's chain detects the ASN850 sheet's car at its max range with its Pd
+    # (radar_model.datasheet, the chain's exact Pd)
+    snr_ref_db: float | None = None
+    range_ref_m: float = 100.0
     rcs_ref_m2: float = 1.0
     pfa: float = 1e-6                     # CFAR false-alarm probability per cell (typical)
     # detection threshold on SNR for a square-law detector: T = -ln(Pfa) (11.4 dB)
@@ -75,9 +123,78 @@ class RadarSpec:
     roughness_loss_db: float = 10.0       # facet, its neighbours in the branch scatter too,
     #                                       down by loss + a Gaussian lobe of this width; 0 off
     orders: tuple[int, ...] = (1, 2, 3)
+    # -- measurement "array" (issue 13; radar_model/array.py, radar_model/coherent.py) ----
+    measurement: str = "points"           # MEASUREMENTS
+    array: ArrayLayout = ArrayLayout()    # [radar.array]
+    # antenna patterns (radar_model/antenna.py: Gaussian main lobes fitted to the 3 dB
+    # beamwidths, one-way, applied per leg): the ASN850 sheet's assumed figures
+    antenna_pattern: bool | None = None   # None: on in array mode, off in points mode
+    tx_az_bw_rad: float = math.radians(25.5)   # FOV edge = two-way -3 dB (asn850.toml)
+    tx_el_bw_rad: float = math.radians(10.0)
+    rx_az_bw_rad: float = math.radians(25.5)
+    rx_el_bw_rad: float = math.radians(10.0)
+    tilt_rad: float = math.radians(2.0)   # downward: atan(5.1 / 150) rounded (asn850.toml)
+    # the road-reflected ray of every radar leg in the coherent sum (radar_model/lobing.py,
+    # ITU-R P.2040 concrete at the carrier); None: on in array mode, off in points mode
+    road_lobing: bool | None = None
+    polarization: str = "V"               # asn850.toml: series-fed patch columns
 
     def __post_init__(self):
         object.__setattr__(self, "orders", tuple(int(o) for o in self.orders))
+        if self.measurement not in MEASUREMENTS:
+            raise ValueError(f"RadarSpec.measurement must be one of {', '.join(MEASUREMENTS)}, "
+                             f"got {self.measurement!r}")
+        if isinstance(self.array, dict):
+            try:
+                lay = from_table(ArrayLayout, self.array, "radar.array")
+            except ValueError as exc:
+                msg = str(exc).removeprefix("[radar.array] ")
+                sep = "." if msg.split(" ", 1)[0] in ArrayLayout.__dataclass_fields__ else ": "
+                raise ValueError(f"array{sep}{msg}") from None
+            object.__setattr__(self, "array", lay)
+        if not isinstance(self.array, ArrayLayout):
+            raise ValueError(f"RadarSpec.array must be a [radar.array] table, got {self.array!r}")
+        array_mode = self.measurement == "array"
+        for name in ("antenna_pattern", "road_lobing"):
+            v = getattr(self, name)
+            if v is None:
+                object.__setattr__(self, name, array_mode)
+            elif not isinstance(v, bool):
+                raise ValueError(f"RadarSpec.{name} must be true or false, got {v!r}")
+        if self.polarization not in ("H", "V"):
+            raise ValueError(f"RadarSpec.polarization must be 'H' or 'V', got "
+                             f"{self.polarization!r}")
+        for name in ("tx_az_bw_rad", "tx_el_bw_rad", "rx_az_bw_rad", "rx_el_bw_rad"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                    and 0 < v <= MAX_BEAMWIDTH_RAD):
+                raise ValueError(f"RadarSpec.{name} must be in (0, {MAX_BEAMWIDTH_RAD:.4g}] "
+                                 f"rad, got {v!r}")
+        if not (isinstance(self.tilt_rad, (int, float)) and not isinstance(self.tilt_rad, bool)
+                and abs(self.tilt_rad) <= MAX_TILT_RAD):
+            raise ValueError(f"RadarSpec.tilt_rad must be within +-{MAX_TILT_RAD:.4g} rad, got "
+                             f"{self.tilt_rad!r}")
+        if array_mode and self.ideal:
+            raise ValueError("RadarSpec.ideal is the points mode's exact geometry; measurement "
+                             "'array' always measures (noise, CFAR): set measurement = "
+                             "'points' for an ideal radar")
+        if self.road_lobing and self.road_bounces:
+            raise ValueError("RadarSpec.road_lobing and road_bounces both model the road's "
+                             "reflection: set at most one of them true")
+        if array_mode:
+            self.array_spec()            # a layout that cannot work fails here, named
+            # the chirp train (n_chirps per TX; TDM: the TX share it) must fit in a frame
+            train_s = self.array.n_chirps * self.array_spec().chirp_period_s
+            if train_s > 1 / self.frame_rate_hz:
+                raise ValueError(
+                    f"RadarSpec.doppler_res_mps = {self.doppler_res_mps!r} needs a "
+                    f"{train_s * 1e3:.4g} ms chirp train (lambda / (2 doppler_res)), longer "
+                    f"than a frame (1 / frame_rate_hz = {1e3 / self.frame_rate_hz:.4g} ms); "
+                    f"allowed: doppler_res_mps >= "
+                    f"{self.wavelength_m * self.frame_rate_hz / 2:.4g}")
+        if self.snr_ref_db is None:
+            object.__setattr__(self, "snr_ref_db", POINTS_SNR_REF_DB if not array_mode
+                               else array_reference_snr_db(self))
         if not (isinstance(self.frame_rate_hz, (int, float)) and not isinstance(
                 self.frame_rate_hz, bool) and 0 < self.frame_rate_hz <= MAX_FRAME_RATE_HZ):
             raise ValueError(f"RadarSpec.frame_rate_hz must be in (0, {MAX_FRAME_RATE_HZ:g}] Hz "
@@ -123,6 +240,13 @@ class RadarSpec:
             raise ValueError(f"RadarSpec.orders must be a non-empty subset of (1, 2, 3), got "
                              f"{self.orders!r}")
 
+    def array_spec(self):
+        """The radar_model.array.ArraySpec of measurement "array": the [radar.array]
+        layout with this spec's carrier, range and Doppler resolution, range gate, field
+        of view and Pfa (chirp period lambda / (2 n_chirps doppler_res)). ValueError,
+        one line naming the [radar] or [radar.array] field, if it cannot work."""
+        return _array_spec(self)
+
     @property
     def threshold_db(self) -> float:
         """Detection threshold on SNR, dB: 10 log10(-ln Pfa) (square-law detector)."""
@@ -147,6 +271,58 @@ class RadarSpec:
     @classmethod
     def from_toml(cls, text: str) -> "RadarSpec":
         return cls.from_dict(tomllib.loads(text))
+
+
+#: ArraySpec fields that come from RadarSpec, by the RadarSpec field they come from
+_FROM_RADAR = {"carrier_hz": "carrier_hz", "bandwidth_hz": "range_res_m",
+               "chirp_period_s": "doppler_res_mps", "max_range_m": "max_range_m",
+               "azimuth_fov_rad": "azimuth_fov_rad", "pfa": "pfa"}
+
+
+@functools.lru_cache(maxsize=64)
+def _array_spec(spec: RadarSpec):
+    from .array import ArraySpec
+
+    lay = spec.array
+    kw = dataclasses.asdict(lay)
+    lam = SPEED_OF_LIGHT_MPS / spec.carrier_hz
+    try:
+        return ArraySpec(carrier_hz=spec.carrier_hz,
+                         bandwidth_hz=SPEED_OF_LIGHT_MPS / (2 * spec.range_res_m),
+                         chirp_period_s=lam / (2 * lay.n_chirps * spec.doppler_res_mps),
+                         max_range_m=spec.max_range_m, azimuth_fov_rad=spec.azimuth_fov_rad,
+                         pfa=spec.pfa, **kw)
+    except ValueError as exc:
+        msg = str(exc)
+        field = msg.split(" ", 1)[0].removeprefix("ArraySpec.").rstrip(":")
+        if field in _FROM_RADAR:
+            raise ValueError(f"RadarSpec.{_FROM_RADAR[field]} does not give a working array "
+                             f"waveform: {msg}") from None
+        raise ValueError(f"RadarSpec.array.{msg.removeprefix('ArraySpec.')}") from None
+
+
+@functools.lru_cache(maxsize=64)
+def array_reference_snr_db(spec: RadarSpec) -> float:
+    """snr_ref_db of measurement "array" when none is given: the SNR (1 m^2 at 100 m)
+    at which ``spec``'s chain detects the ASN850 sheet's car (max_range_rcs_m2 at
+    max_range_m, 0.75 m up, through the antenna pattern when it is on) with the
+    sheet's Pd (radar_model.datasheet)."""
+    from .datasheet import load_datasheet, reference_snr_db
+
+    ds = load_datasheet("asn850")
+    g = 0.0
+    if spec.antenna_pattern:
+        from .antenna import Beam
+        el = math.atan2(CALIBRATION_TARGET_HEIGHT_M - ds.mount_height_m, ds.max_range_m)
+        g = float(Beam(spec.tx_az_bw_rad, spec.tx_el_bw_rad, spec.tilt_rad).gain_db(0.0, el)
+                  + Beam(spec.rx_az_bw_rad, spec.rx_el_bw_rad, spec.tilt_rad).gain_db(0.0, el))
+    return reference_snr_db(ds.pd_at_max_range, spec.pfa, ds.max_range_m, ds.max_range_rcs_m2,
+                            spec.range_ref_m, spec.rcs_ref_m2, g)
+
+
+#: Height of the calibration car's return, m: assumed, a passenger car's bumper-to-bonnet
+#: middle (its centres sit 0.3-1.2 m up, radar_model/scene.py).
+CALIBRATION_TARGET_HEIGHT_M = 0.75
 
 
 @dataclass(frozen=True)

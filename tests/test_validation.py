@@ -292,7 +292,9 @@ def test_a_valid_scenario_loads_to_the_same_objects():
     assert hashlib.sha256(text.encode()).hexdigest() == BASE_DIGEST
 
 
-BASE_DIGEST = "a97404f5fb9ab751e696cd3a0902b8002c834760ecfc04b5f9967759e6567c62"
+#: issue 13 appended RadarSpec's measurement-array fields (measurement ... polarization);
+#: with them cut from the repr the digest is the one before, a97404f5...67759e6567c62
+BASE_DIGEST = "2e819d4dabdb21e6bf082b4f96abbbcb5b39a0fa6c0ae4f2f3b4464e393e1ee1"
 
 
 # -- property: never another exception ---------------------------------------------------
