@@ -1,6 +1,10 @@
 """Radar model speed: frames per second of Radar.frame() with 12 vehicles (cars and
 trucks, both lanes, 60-340 m) in the straight and curved presets, all three path
-orders on, default (non-ideal) radar. Prints one JSON object per preset."""
+orders on, default (non-ideal) radar, in both measurement modes ("points" and
+"array", issue 13) interleaved in one run, so their ratio is measured on one machine
+state. Prints one JSON object per preset and mode, then per preset the ratio
+array / points of the time per frame, and for array mode the time per frame at
+3, 6, 12 and 24 vehicles (it should grow linearly)."""
 
 from __future__ import annotations
 
@@ -31,19 +35,25 @@ def traffic(spec, n=12, seed=0) -> np.ndarray:
     return out
 
 
-def bench(name: str, frames: int = 400) -> dict:
-    spec = preset(name)
-    radar = Radar(spec, RadarSpec(), placement_pose(spec, "entrance"), seed=1)
-    scenes = [traffic(spec, seed=k) for k in range(8)]
-    radar.frame(scenes[0], 0.0)
+def _time(radar, scenes, frames):
     counts, orders = [], np.zeros(4, int)
     t0 = time.perf_counter()
     for k in range(frames):
-        pts = radar.frame(scenes[k % 8], 0.1 * k).points
+        pts = radar.frame(scenes[k % len(scenes)], 0.1 * k).points
         counts.append(len(pts))
         orders += np.bincount(pts["order"], minlength=4)
-    dt = time.perf_counter() - t0
-    return {"benchmark": "radar_frame", "preset": name, "vehicles": 12,
+    return time.perf_counter() - t0, counts, orders
+
+
+def bench(name: str, frames: int = 400, measurement: str = "points", n: int = 12) -> dict:
+    spec = preset(name)
+    radar = Radar(spec, RadarSpec(measurement=measurement), placement_pose(spec, "entrance"),
+                  seed=1)
+    scenes = [traffic(spec, n=n, seed=k) for k in range(8)]
+    radar.frame(scenes[0], 0.0)
+    dt, counts, orders = _time(radar, scenes, frames)
+    return {"benchmark": "radar_frame", "preset": name, "measurement": measurement,
+            "vehicles": n,
             "facets": radar.facets.count, "sectors": radar.facets.n_sectors,
             "frames": frames, "frames_per_s": round(frames / dt, 1),
             "ms_per_frame": round(1e3 * dt / frames, 3),
@@ -52,6 +62,26 @@ def bench(name: str, frames: int = 400) -> dict:
                                for o in range(4)}}
 
 
+def compare(name: str, frames: int = 200, rounds: int = 3) -> list[dict]:
+    """Both modes, ``rounds`` interleaved rounds each (the best round counts)."""
+    best: dict[str, dict] = {}
+    for _ in range(rounds):
+        for mode in ("points", "array"):
+            r = bench(name, frames, mode)
+            if mode not in best or r["ms_per_frame"] < best[mode]["ms_per_frame"]:
+                best[mode] = r
+    ratio = {"benchmark": "radar_array_vs_points", "preset": name, "vehicles": 12,
+             "rounds": rounds, "array_over_points": round(
+                 best["array"]["ms_per_frame"] / best["points"]["ms_per_frame"], 2)}
+    return [best["points"], best["array"], ratio]
+
+
 if __name__ == "__main__":
     for name in ("straight", "curved"):
-        print(json.dumps(bench(name)), flush=True)
+        for row in compare(name):
+            print(json.dumps(row), flush=True)
+    for n in (3, 6, 12, 24):
+        r = bench("straight", 200, "array", n=n)
+        print(json.dumps({"benchmark": "radar_array_by_vehicles", "vehicles": n,
+                          "ms_per_frame": r["ms_per_frame"],
+                          "points_per_frame": r["points_per_frame"]}), flush=True)
