@@ -33,10 +33,14 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+import scipy.integrate
+import scipy.optimize
+import scipy.special
 
 from sumo_networks.spec import from_table
 
 from .antenna import MAX_BEAMWIDTH_RAD, MAX_TILT_RAD, Beam
+from .array import WINDOWS, cfar_alpha, enbw_bins
 from .constants import SPEED_OF_LIGHT_MPS
 from .spec import MAX_FRAME_RATE_HZ, MAX_POINTS
 
@@ -295,16 +299,56 @@ class Datasheet:
         el = math.atan2(target_height_m - self.mount_height_m, range_m)
         return float(self.tx_beam().gain_db(0.0, el) + self.rx_beam().gain_db(0.0, el))
 
+    def cfar_ring_cells(self, cfar_guard: int = 2, cfar_train: int = 4) -> int:
+        """Training cells N of array mode's CA-CFAR ring (array.ArraySpec): the square
+        of half-width g + t about the cell under test less the guard square of g,
+        (2 (g + t) + 1)^2 - (2 g + 1)^2; ValueError unless g >= 0, t >= 1 (integers)
+        and the outer square fits in the n_chirps Doppler bins."""
+        g, t = cfar_guard, cfar_train
+        for f, v, lo in (("cfar_guard", g, 0), ("cfar_train", t, 1)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"{f} must be an integer >= {lo}, got {v!r}")
+        if 2 * (g + t) + 1 > self.n_chirps:
+            raise ValueError(f"cfar_guard + cfar_train = {g + t} is too wide for "
+                             f"n_chirps={self.n_chirps} Doppler bins")
+        return (2 * (g + t) + 1) ** 2 - (2 * g + 1) ** 2
+
+    def window_enbw(self, range_window: str = "hann", doppler_window: str = "hann") -> float:
+        """Product of the range and Doppler windows' equivalent noise bandwidths, bins
+        (array.enbw_bins; range window over ceil(max_range / range_res) + 1 bins as
+        array.ArraySpec.n_range_bins, Doppler window over n_chirps)."""
+        for f, w in (("range_window", range_window), ("doppler_window", doppler_window)):
+            if w not in WINDOWS:
+                raise ValueError(f"{f} must be one of {sorted(WINDOWS)}, got {w!r}")
+        n_range = int(math.ceil(self.max_range_m / self.range_res_m)) + 1
+        return enbw_bins(range_window, n_range) * enbw_bins(doppler_window, self.n_chirps)
+
     def reference_snr_db(self, range_ref_m: float = 100.0, rcs_ref_m2: float = 1.0,
-                         target_height_m: float | None = None) -> float:
+                         target_height_m: float | None = None, chain: str = "points",
+                         cfar_guard: int = 2, cfar_train: int = 4,
+                         range_window: str = "hann", doppler_window: str = "hann") -> float:
         """RadarSpec.snr_ref_db (mean SNR of rcs_ref at range_ref on boresight) that
         detects this sheet's max_range_rcs_m2 target at max_range_m with probability
         pd_at_max_range at pfa (module docstring); with ``target_height_m`` the
-        antenna pattern's two-way gain towards it is made up for."""
+        antenna pattern's two-way gain towards it is made up for.
+
+        ``chain``: "points" (the square-law detector on one channel, required_snr; the
+        CFAR and window arguments are not used) or "array" (the array chain's exact Pd,
+        required_array_snr: M = n_virtual channels, N = cfar_ring_cells(cfar_guard,
+        cfar_train) training cells, the windows' window_enbw; the SNR is then that of
+        the beamformed peak with rectangular windows, as array mode defines it)."""
         g = 0.0 if target_height_m is None else self.pattern_gain_db(self.max_range_m,
                                                                       target_height_m)
-        return reference_snr_db(self.pd_at_max_range, self.pfa, self.max_range_m,
-                                self.max_range_rcs_m2, range_ref_m, rcs_ref_m2, g)
+        if chain == "points":
+            return reference_snr_db(self.pd_at_max_range, self.pfa, self.max_range_m,
+                                    self.max_range_rcs_m2, range_ref_m, rcs_ref_m2, g)
+        if chain != "array":
+            raise ValueError(f"chain must be 'points' or 'array', got {chain!r}")
+        n_train = self.cfar_ring_cells(cfar_guard, cfar_train)
+        snr = required_array_snr(self.pd_at_max_range, self.n_virtual, n_train, self.pfa,
+                                 self.window_enbw(range_window, doppler_window))
+        return _referred_db(10 * math.log10(snr), self.max_range_m, self.max_range_rcs_m2,
+                            range_ref_m, rcs_ref_m2, g)
 
 
 def required_snr(pd: float, pfa: float) -> float:
@@ -322,8 +366,157 @@ def reference_snr_db(pd: float, pfa: float, range_m: float, rcs_m2: float,
     """SNR_ref (dB) of a rcs_ref_m2 scatterer at range_ref_m such that a ``rcs_m2``
     Swerling I target at ``range_m`` (m) is detected with probability ``pd``
     (module docstring); ``pattern_gain_db`` (<= 0) the two-way antenna gain there."""
-    return (10 * math.log10(required_snr(pd, pfa)) - 10 * math.log10(rcs_m2 / rcs_ref_m2)
+    return _referred_db(10 * math.log10(required_snr(pd, pfa)), range_m, rcs_m2,
+                        range_ref_m, rcs_ref_m2, pattern_gain_db)
+
+
+def _referred_db(snr_req_db: float, range_m: float, rcs_m2: float, range_ref_m: float,
+                 rcs_ref_m2: float, pattern_gain_db: float) -> float:
+    """The radar equation's scaling of a required SNR (dB) of a ``rcs_m2`` target at
+    ``range_m`` to the reference scatterer (module docstring)."""
+    return (snr_req_db - 10 * math.log10(rcs_m2 / rcs_ref_m2)
             + 40 * math.log10(range_m / range_ref_m) - pattern_gain_db)
+
+
+# -- the array chain (measurement mode "array", radar_model/array.py) --------------------
+
+
+def _log_gammainc(a: float, x: np.ndarray) -> np.ndarray:
+    """log P(a, x), P the regularized lower incomplete gamma, also where P underflows:
+    scipy's gammainc where it is above 1e-280, else the series
+    P(a, x) = x^a e^-x / Gamma(a + 1) sum_k x^k / ((a + 1) ... (a + k)) (there x << a,
+    so its terms fall at least as fast as x / (a + 1))."""
+    x = np.asarray(x, dtype=float)
+    shape = x.shape
+    x = x.reshape(-1)
+    p = scipy.special.gammainc(a, x)
+    with np.errstate(divide="ignore"):
+        out = np.log(p)
+    small = p < 1e-280
+    if small.any():
+        xs = x[small]
+        term = np.ones_like(xs)
+        total = np.ones_like(xs)
+        k = 1
+        while np.any(term > 1e-17 * total):
+            term = term * xs / (a + k)
+            total = total + term
+            k += 1
+        with np.errstate(divide="ignore"):
+            out[small] = (a * np.log(xs) - xs - scipy.special.gammaln(a + 1)
+                          + np.log(total))
+    return out.reshape(shape)
+
+
+def swerling1_nci_exceedance(tau, snr: float, n_channels: int) -> np.ndarray:
+    """P(T > tau) for the non-coherent sum T = sum_v |x_v|^2 of M = n_channels unit-noise
+    channels x = A s + n carrying one Swerling I target: s a steering vector (|s_v| = 1),
+    A ~ CN(0, snr / M) common to all channels, n ~ CN(0, I). ``snr`` the mean SNR of the
+    coherently beamformed peak (|s^H x|^2 / M), linear, noise per channel 1; tau >= 0
+    (array). Derivation: in an orthonormal basis whose first vector is u = s / sqrt(M),
+    u^H x = A sqrt(M) + u^H n ~ CN(0, 1 + snr) and the other M - 1 coordinates are pure
+    unit noise, independent of it, so T = E + G with E ~ Exp(mean mu = 1 + snr) and
+    G ~ Gamma(M - 1, 1). Conditioning on G (density g):
+
+        P(T > tau) = P(G > tau) + int_0^tau g(y) exp(-(tau - y) / mu) dy
+                   = Q(M-1, tau) + exp(-tau/mu) (1 - 1/mu)^-(M-1) P(M-1, tau (1 - 1/mu))
+
+    (the integral is a Gamma(M-1) density with rate 1 - 1/mu, renormalised), P, Q the
+    regularized lower/upper incomplete gamma; M = 1: exp(-tau / mu); snr = 0: Q(M, tau).
+    The second term is taken in logs (its factor (1 - 1/mu)^-(M-1) overflows for a small
+    snr, where P underflows: _log_gammainc)."""
+    tau = np.asarray(tau, dtype=float)
+    M = int(n_channels)
+    mu = 1.0 + snr
+    if M == 1:
+        return np.exp(-tau / mu)
+    if snr == 0:
+        return scipy.special.gammaincc(M, tau)
+    a = M - 1
+    b = snr / mu                                  # 1 - 1/mu without the cancellation
+    with np.errstate(divide="ignore"):
+        second = np.exp(-tau / mu - a * math.log(b) + _log_gammainc(a, tau * b))
+    return scipy.special.gammaincc(a, tau) + second
+
+
+def _check_array_args(M, n_train, pfa, enbw):
+    if isinstance(M, bool) or not isinstance(M, (int, np.integer)) or not 1 <= M <= MAX_VIRTUAL:
+        raise ValueError(f"M must be an integer in [1, {MAX_VIRTUAL}] channels, got {M!r}")
+    if isinstance(n_train, bool) or not isinstance(n_train, (int, np.integer)) \
+            or not n_train >= 1:
+        raise ValueError(f"n_train must be an integer >= 1 training cells, got {n_train!r}")
+    if not (isinstance(pfa, (int, float)) and 0 < pfa < 1):
+        raise ValueError(f"pfa must be in (0, 1), got {pfa!r}")
+    if not (isinstance(enbw, (int, float)) and math.isfinite(enbw) and enbw > 0):
+        raise ValueError(f"enbw must be a finite number > 0 (bins), got {enbw!r}")
+
+
+def array_detection_probability(snr: float, M: int, n_train: int, pfa: float,
+                                enbw: float = 1.0) -> float:
+    """Exact Pd of the array chain's detector (radar_model/array.py stages 2-3) for a
+    Swerling I target at a cell centre (range and Doppler on bin centres, the window
+    responses 1 there).
+
+    ``snr``: the path's mean SNR, linear, defined with rectangular windows as the
+    beamformed peak's (per-channel |a|^2 = snr / M x noise_power); M channels
+    integrated non-coherently, P = sum_v |x_v|^2; CA-CFAR P > alpha / N sum(training)
+    over N = ``n_train`` noise-only cells, alpha = array.cfar_alpha(N, M, pfa); ``enbw``
+    the product of the range and Doppler windows' equivalent noise bandwidths, bins
+    (array.enbw_bins), which raise the per-cell noise while the signal keeps its peak.
+
+    Derivation. Normalising the noise per channel after the windows to sigma^2 = 1, the
+    target's SNR is S = snr / enbw and the cell's power is T = E + G, E ~ Exp(mean
+    1 + S) (the signal direction), G ~ Gamma(M - 1, 1) (the orthogonal noise), whose
+    tail P(T > tau) is swerling1_nci_exceedance (closed form, derived there). The
+    training sum is Z ~ Gamma(N M, 1), independent of T, and the threshold tau =
+    alpha Z / N, so
+
+        Pd = E_Z[P(T > alpha Z / N)] = int f_{NM}(z) P(T > alpha z / N) dz,
+
+    f_K(z) = z^(K-1) e^-z / Gamma(K), integrated with scipy.integrate.quad (epsabs
+    1e-12, epsrel 1e-10) between Z's 1e-15 and 1 - 1e-15 quantiles (truncation <= 2e-15):
+    Pd to ~1e-11 absolute (against the closed form of M = 1, (1 + alpha / (N (1 +
+    S)))^-N, the test holds 1e-6). snr = 0 gives pfa (the definition of alpha).
+    """
+    _check_array_args(M, n_train, pfa, enbw)
+    if not (isinstance(snr, (int, float)) and math.isfinite(snr) and snr >= 0):
+        raise ValueError(f"snr must be a finite number >= 0 (linear), got {snr!r}")
+    M, N = int(M), int(n_train)
+    beta = cfar_alpha(N, M, float(pfa)) / N
+    S = snr / enbw
+    K = float(N * M)
+    lo = float(scipy.special.gammaincinv(K, 1e-15))
+    hi = float(scipy.special.gammainccinv(K, 1e-15))
+    log_norm = float(scipy.special.gammaln(K))
+
+    def integrand(z):
+        return math.exp((K - 1) * math.log(z) - z - log_norm) * float(
+            swerling1_nci_exceedance(beta * z, S, M))
+
+    val, _ = scipy.integrate.quad(integrand, lo, hi, points=[max(K - 1, lo)],
+                                  epsabs=1e-12, epsrel=1e-10, limit=200)
+    return min(max(val, 0.0), 1.0)
+
+
+def required_array_snr(pd: float, M: int, n_train: int, pfa: float,
+                       enbw: float = 1.0) -> float:
+    """The snr (linear, as array_detection_probability defines it) at which the array
+    chain detects a Swerling I target at a cell centre with probability ``pd``: the root
+    of array_detection_probability(snr) = pd (brentq, relative tolerance 1e-12; Pd
+    rises monotonically from pfa at snr = 0)."""
+    _check_array_args(M, n_train, pfa, enbw)
+    if not (isinstance(pd, (int, float)) and pfa < pd < 1):
+        raise ValueError(f"need pfa < pd < 1, got pfa={pfa!r}, pd={pd!r}")
+
+    def excess(snr):
+        return array_detection_probability(snr, M, n_train, pfa, enbw) - pd
+
+    hi = enbw * required_snr(pd, pfa) / M       # a fixed threshold on one channel's worth
+    while excess(hi) < 0:
+        hi *= 4.0
+        if hi > 1e15:
+            raise ValueError(f"no snr below 1e15 reaches pd={pd!r}")
+    return float(scipy.optimize.brentq(excess, 0.0, hi, xtol=1e-12, rtol=1e-12))
 
 
 def datasheet_names() -> list[str]:
