@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 import tomli_w
 
-from radar_model.datasheet import (Datasheet, datasheet_names, load_datasheet,
-                                   reference_snr_db, required_snr)
+from radar_model.array import ArraySpec, cfar_alpha, enbw_bins, range_doppler_cells
+from radar_model.datasheet import (Datasheet, array_detection_probability, datasheet_names,
+                                   load_datasheet, reference_snr_db, required_array_snr,
+                                   required_snr, swerling1_nci_exceedance)
 from radar_model.scene import CLASS_RCS_M2
 
 
@@ -132,6 +134,182 @@ def test_swerling1_square_law_pd_by_monte_carlo():
     noise = (rng.normal(size=n) + 1j * rng.normal(size=n)) * math.sqrt(0.5)
     fa = np.mean(np.abs(noise) ** 2 > -math.log(pfa))
     assert fa == pytest.approx(pfa, abs=5 * math.sqrt(pfa / n))
+
+
+
+# -- sensitivity of the array chain (NCI over M channels + CA-CFAR) --------------------------
+
+@pytest.mark.parametrize("M", [1, 4, 48])
+def test_nci_exceedance_closed_form_by_monte_carlo(M):
+    """The physical model, not the decomposition: x = A s + n on M channels, s a steering
+    vector of unit-modulus entries (random phases), A ~ CN(0, S / M), n ~ CN(0, I);
+    T = sum |x_v|^2 against swerling1_nci_exceedance at five thresholds about T's mean
+    M + S (sd sqrt((1 + S)^2 + M - 1)). 200k draws: binomial sigma <= 1.2e-3; tolerance
+    4 sigma per threshold."""
+    rng = np.random.default_rng(1300 + M)
+    S, n, chunk = 3.0, 200_000, 25_000
+    s = np.exp(2j * np.pi * rng.random(M))
+    taus = M + S + math.sqrt((1 + S) ** 2 + M - 1) * np.array([-0.8, -0.3, 0.3, 1.0, 2.0])
+    hits = np.zeros(len(taus))
+    for _ in range(n // chunk):
+        a = math.sqrt(S / M / 2) * (rng.standard_normal(chunk) + 1j * rng.standard_normal(chunk))
+        noise = math.sqrt(0.5) * (rng.standard_normal((chunk, M))
+                                  + 1j * rng.standard_normal((chunk, M)))
+        x = a[:, None] * s[None, :] + noise
+        t = np.sum(x.real ** 2 + x.imag ** 2, axis=1)
+        hits += np.sum(t[:, None] > taus[None, :], axis=0)
+    freq = hits / n
+    p = swerling1_nci_exceedance(taus, S, M)
+    assert np.all((p > 0.01) & (p < 0.99))          # thresholds where the tail is measurable
+    sigma = np.sqrt(p * (1 - p) / n)
+    assert np.all(np.abs(freq - p) < 4 * sigma), (freq, p)
+
+
+def test_nci_exceedance_limits():
+    """snr -> 0 is the noise-only Gamma(M) tail Q(M, tau) (the log path: (1 - 1/mu)^-(M-1)
+    = 1e564 at snr 1e-12 while P underflows); M = 1 is exp(-tau / (1 + snr))."""
+    import scipy.special
+    tau = np.array([20.0, 48.0, 90.0])
+    q = scipy.special.gammaincc(48, tau)
+    assert swerling1_nci_exceedance(tau, 1e-12, 48) == pytest.approx(q, rel=1e-9)
+    assert swerling1_nci_exceedance(tau, 0.0, 48) == pytest.approx(q, rel=1e-12)
+    assert swerling1_nci_exceedance(tau, 2.0, 1) == pytest.approx(np.exp(-tau / 3.0),
+                                                                   rel=1e-12)
+    # the tail at tau = 0 is 1, and the input is not changed
+    t0 = np.array([0.0, 5.0])
+    assert swerling1_nci_exceedance(t0, 4.0, 8)[0] == pytest.approx(1.0, abs=1e-15)
+    assert t0.tolist() == [0.0, 5.0]
+
+
+@pytest.mark.parametrize("N", [8, 16, 144])
+@pytest.mark.parametrize("snr, enbw", [(0.0, 1.0), (5.0, 1.0), (40.0, 2.25), (300.0, 2.25),
+                                       (1e4, 1.0)])
+def test_array_pd_for_one_channel_is_the_ca_cfar_swerling1_closed_form(N, snr, enbw):
+    """M = 1: CA-CFAR against a Swerling I target, Pd = (1 + alpha / (N (1 + S)))^-N with
+    alpha = N (Pfa^(-1/N) - 1) (Richards, Fundamentals of Radar Signal Processing,
+    Sec. 6.5; Finn & Johnson 1968), S = snr / enbw; the quadrature to 1e-6."""
+    pfa = 1e-6
+    alpha = N * (pfa ** (-1.0 / N) - 1)
+    closed = (1 + alpha / (N * (1 + snr / enbw))) ** -N
+    assert array_detection_probability(snr, 1, N, pfa, enbw) == pytest.approx(closed, abs=1e-6)
+
+
+@pytest.mark.parametrize("M, snr", [(4, 5.0), (4, 60.0), (48, 300.0), (48, 2000.0)])
+def test_array_pd_against_the_finite_sum(M, snr):
+    """An independent exact form for any M: with x = beta Z, beta = alpha / N, K = N M,
+    a = M - 1, b = 1 - 1/mu, E_Z[e^-cZ Z^k] = Gamma(K + k) / Gamma(K) (1 + c)^-(K + k) on
+    each term of the closed form's finite sums (Q(a, x) = e^-x sum_{k<a} x^k / k!) gives
+
+        Pd = b^-a (1 + beta / mu)^-K + sum_{k<a} C_k beta^k (1 + beta)^-(K+k) (1 - b^(k-a)),
+
+    C_k = Gamma(K + k) / (Gamma(K) k!) (well conditioned only where b^-a is moderate,
+    hence these SNRs). The quadrature agrees to 1e-9."""
+    N, pfa = 144, 1e-6
+    beta = cfar_alpha(N, M, pfa) / N
+    K, a, mu = N * M, M - 1, 1 + snr
+    b = snr / mu
+    total = b ** -a * (1 + beta / mu) ** -K
+    for k in range(a):
+        logc = math.lgamma(K + k) - math.lgamma(K) - math.lgamma(k + 1)
+        total += math.exp(logc + k * math.log(beta) - (K + k) * math.log1p(beta)) * (
+            1 - b ** (k - a))
+    assert array_detection_probability(snr, M, N, pfa) == pytest.approx(total, abs=1e-9)
+
+
+def test_array_pd_is_pfa_without_a_target_and_rises_with_snr():
+    pd = [array_detection_probability(s, 48, 144, 1e-6, 2.25) for s in (0.0, 100.0, 1000.0)]
+    assert pd[0] == pytest.approx(1e-6, rel=1e-6)
+    assert pd[0] < pd[1] < pd[2] < 1
+
+
+@pytest.mark.parametrize("pd, M, N, enbw", [(0.9, 48, 144, 2.25), (0.5, 8, 144, 2.25),
+                                            (0.99, 1, 16, 1.0), (0.3, 12, 80, 1.8570)])
+def test_required_array_snr_inverts_the_pd(pd, M, N, enbw):
+    snr = required_array_snr(pd, M, N, 1e-6, enbw)
+    assert array_detection_probability(snr, M, N, 1e-6, enbw) == pytest.approx(pd, abs=1e-9)
+    # the SNR scales with enbw (S = snr / enbw is what the detector sees)
+    assert required_array_snr(pd, M, N, 1e-6, 1.0) == pytest.approx(snr / enbw, rel=1e-8)
+
+
+@pytest.mark.parametrize("layout", [(2, 4), (6, 8)])
+@pytest.mark.parametrize("pd", [0.5, 0.9])
+def test_array_pd_by_monte_carlo_of_the_real_chain(layout, pd):
+    """array.range_doppler_cells itself: one path on a range and a Doppler bin centre,
+    amplitude sqrt(snr / M) CN(0, 1) per trial (Swerling I), snr from required_array_snr
+    for the spec's M, the Hann windows' ENBW (1.5 x 1.5) and its 144-cell CFAR ring.
+    The detection frequency at the target's cell (cells.cfar at its row of cells.cut) is
+    Pd within 3.5 binomial sigma (2000 trials: sigma 0.011 at Pd 0.5, 0.0067 at 0.9)."""
+    spec = ArraySpec(n_tx=layout[0], n_rx=layout[1])
+    M, n = spec.n_virtual, 2000
+    enbw = (enbw_bins(spec.range_window, spec.n_range_bins)
+            * enbw_bins(spec.doppler_window, spec.n_chirps))
+    n_train = (2 * (spec.cfar_guard + spec.cfar_train) + 1) ** 2 - (2 * spec.cfar_guard + 1) ** 2
+    snr = required_array_snr(pd, M, n_train, spec.pfa, enbw)
+    kr, kd = 100, 40
+    r, v = np.array([kr * spec.range_res_m]), np.array([kd * spec.doppler_res_mps])
+    az = np.array([0.05])
+    key = kr * spec.n_chirps + kd
+    rng = np.random.default_rng(131 + 7 * M + int(100 * pd))
+    amp = math.sqrt(snr / M / 2) * (rng.standard_normal(n) + 1j * rng.standard_normal(n))
+    hits = 0
+    for t in range(n):
+        cells = range_doppler_cells(spec, rng, r, v, az, az, amp[t:t + 1])
+        row = np.searchsorted(cells.cut, key)
+        assert cells.cut[row] == key and cells.n_train[row] == n_train
+        hits += bool(cells.cfar[row])
+    p = array_detection_probability(snr, M, n_train, spec.pfa, enbw)
+    assert p == pytest.approx(pd, abs=1e-9)
+    assert hits / n == pytest.approx(p, abs=3.5 * math.sqrt(p * (1 - p) / n))
+
+
+def test_reference_snr_of_the_array_chain():
+    """chain="array": the same radar-equation scaling (-10 dB for 10 m^2, +21.7627 dB for
+    350 m over 100 m) of required_array_snr(0.9, M = 48, N = 13^2 - 5^2 = 144, 1e-6,
+    Hann x Hann ENBW = 1.5^2); the pattern term as for chain="points"."""
+    ds = load_datasheet("asn850")
+    assert ds.cfar_ring_cells() == 144
+    assert ds.cfar_ring_cells(1, 2) == 7 ** 2 - 3 ** 2
+    assert ds.window_enbw() == pytest.approx(2.25, rel=1e-12)       # periodic Hann: 3/8 / (1/2)^2
+    assert ds.window_enbw("rect", "hann") == pytest.approx(1.5, rel=1e-12)
+    req = 10 * math.log10(required_array_snr(0.9, 48, 144, 1e-6, 2.25))
+    want = req - 10 + 40 * math.log10(3.5)
+    assert ds.reference_snr_db(chain="array") == pytest.approx(want, abs=1e-9)
+    g = ds.pattern_gain_db(350.0, 0.75)
+    assert ds.reference_snr_db(target_height_m=0.75, chain="array") == pytest.approx(
+        want - g, abs=1e-9)
+    # a smaller ring and rectangular windows need less
+    assert ds.reference_snr_db(chain="array", range_window="rect", doppler_window="rect") \
+        == pytest.approx(want - 10 * math.log10(2.25), abs=1e-6)
+    assert ds.reference_snr_db(chain="points") == ds.reference_snr_db()
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"chain": "mimo"}, r"chain must be 'points' or 'array', got 'mimo'"),
+    ({"chain": "array", "cfar_guard": -1}, r"cfar_guard must be an integer >= 0"),
+    ({"chain": "array", "cfar_train": 0}, r"cfar_train must be an integer >= 1"),
+    ({"chain": "array", "cfar_train": 200}, r"too wide for n_chirps=256"),
+    ({"chain": "array", "range_window": "kaiser"}, r"range_window must be one of"),
+])
+def test_reference_snr_bad_array_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        load_datasheet("asn850").reference_snr_db(**kwargs)
+
+
+@pytest.mark.parametrize("args, match", [
+    ((0.9, 0, 144, 1e-6), r"M must be an integer in \[1, 1024\]"),
+    ((0.9, 4.0, 144, 1e-6), r"M must be an integer"),
+    ((0.9, 4, 0, 1e-6), r"n_train must be an integer >= 1"),
+    ((0.9, 4, 144, 1.0), r"pfa must be in \(0, 1\)"),
+    ((1e-7, 4, 144, 1e-6), r"need pfa < pd < 1"),
+    ((1.0, 4, 144, 1e-6), r"need pfa < pd < 1"),
+])
+def test_required_array_snr_bad_arguments(args, match):
+    with pytest.raises(ValueError, match=match):
+        required_array_snr(*args)
+    with pytest.raises(ValueError, match=r"enbw must be a finite number > 0"):
+        array_detection_probability(1.0, 4, 144, 1e-6, 0.0)
+    with pytest.raises(ValueError, match=r"snr must be a finite number >= 0"):
+        array_detection_probability(-1.0, 4, 144, 1e-6)
 
 
 # -- validation: one line naming the field ------------------------------------------------
