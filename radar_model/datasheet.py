@@ -21,6 +21,16 @@ RadarSpec reference (rcs_ref at range_ref), as radar.direct_paths does:
 
 with G_pat the two-way antenna gain (dB, <= 0) towards the car at R_max relative
 to boresight (0 when the pattern is not applied).
+
+Array mode (``reference_snr_db(chain="array")``, radar_model/array.py) detects
+differently: the windows' ENBW raises the per-cell noise, M = n_tx x n_rx channels
+are integrated non-coherently and CA-CFAR sets the threshold from N training cells.
+array_detection_probability is that detector's exact Pd (derivation in its
+docstring) and required_array_snr its inverse; SNR_req is then the beamformed
+peak's SNR with rectangular windows, scaled to the reference as above. For the
+shipped asn850 (M 48, N 144, Hann x Hann ENBW 2.25) it needs 8.3 dB more than
+chain="points": 3.5 dB ENBW, 4.8 dB non-coherent integration over 48 channels
+against one coherent look, 0.03 dB CFAR against a known noise floor.
 """
 
 from __future__ import annotations
