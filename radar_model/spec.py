@@ -303,21 +303,30 @@ def _array_spec(spec: RadarSpec):
 
 @functools.lru_cache(maxsize=64)
 def array_reference_snr_db(spec: RadarSpec) -> float:
-    """snr_ref_db of measurement "array" when none is given: the SNR (1 m^2 at 100 m)
-    at which ``spec``'s chain detects the ASN850 sheet's car (max_range_rcs_m2 at
-    max_range_m, 0.75 m up, through the antenna pattern when it is on) with the
-    sheet's Pd (radar_model.datasheet)."""
-    from .datasheet import load_datasheet, reference_snr_db
+    """snr_ref_db of measurement "array" when none is given: the SNR (rcs_ref at
+    range_ref, beamformed with rectangular windows) at which ``spec``'s own chain - its
+    M = n_tx n_rx channels integrated non-coherently, its CA-CFAR ring, its windows'
+    noise bandwidth, its pfa - detects the ASN850 sheet's car (max_range_rcs_m2 at
+    max_range_m, CALIBRATION_TARGET_HEIGHT_M up, through the antenna pattern when it
+    is on) with the sheet's pd_at_max_range (datasheet.required_array_snr: the exact
+    Pd of a Swerling I target at a cell centre). Free space: the road's lobing is not
+    in the calibration (it fades and lifts a far car by +-6 dB about it)."""
+    from .array import enbw_bins
+    from .datasheet import _referred_db, load_datasheet, required_array_snr
 
     ds = load_datasheet("asn850")
+    a = spec.array_spec()
     g = 0.0
     if spec.antenna_pattern:
         from .antenna import Beam
         el = math.atan2(CALIBRATION_TARGET_HEIGHT_M - ds.mount_height_m, ds.max_range_m)
         g = float(Beam(spec.tx_az_bw_rad, spec.tx_el_bw_rad, spec.tilt_rad).gain_db(0.0, el)
                   + Beam(spec.rx_az_bw_rad, spec.rx_el_bw_rad, spec.tilt_rad).gain_db(0.0, el))
-    return reference_snr_db(ds.pd_at_max_range, spec.pfa, ds.max_range_m, ds.max_range_rcs_m2,
-                            spec.range_ref_m, spec.rcs_ref_m2, g)
+    ring = (2 * (a.cfar_guard + a.cfar_train) + 1) ** 2 - (2 * a.cfar_guard + 1) ** 2
+    enbw = enbw_bins(a.range_window, a.n_range_bins) * enbw_bins(a.doppler_window, a.n_chirps)
+    snr = required_array_snr(ds.pd_at_max_range, a.n_virtual, ring, spec.pfa, enbw)
+    return _referred_db(10 * math.log10(snr), ds.max_range_m, ds.max_range_rcs_m2,
+                        spec.range_ref_m, spec.rcs_ref_m2, g)
 
 
 #: Height of the calibration car's return, m: assumed, a passenger car's bumper-to-bonnet

@@ -182,8 +182,15 @@ def test_the_spec_resolves_the_array_modes_defaults():
     assert (a.n_tx, a.n_rx, a.n_chirps) == (6, 8, 256)
     assert a.range_res_m == pytest.approx(2.0, rel=1e-12)
     assert a.doppler_res_mps == pytest.approx(0.25, rel=1e-12)
-    # the reference SNR is derived, finite and below the points mode's guess
-    assert 20 < ARRAY.snr_ref_db < 60
+    # the reference SNR: the ASN850 sheet's car at 350 m detected with Pd 0.9 by this
+    # chain (the sheet's own calculation, datasheet.reference_snr_db(chain="array"))
+    from radar_model.datasheet import load_datasheet
+    want = load_datasheet("asn850").reference_snr_db(chain="array", target_height_m=0.75)
+    assert ARRAY.snr_ref_db == pytest.approx(want, abs=1e-9)
+    assert ARRAY.snr_ref_db == pytest.approx(41.64, abs=0.01)
+    # fewer channels integrate less: a 3 x 4 radar needs less reference SNR for the same
+    # Pd (its non-coherent loss is smaller), not more
+    assert RadarSpec(measurement="array", array={"n_tx": 3, "n_rx": 4}).snr_ref_db < want
     # round trip through TOML keeps everything, the [radar.array] table included
     assert RadarSpec.from_toml(ARRAY.to_toml()) == ARRAY
 
