@@ -57,7 +57,11 @@ def coverage_map(scn: Scenario, truck_gap_m: float = 10.0, truck: str = "box_tru
     Returns a DataFrame: ds (m from the radar along the road), n (lateral, m), cls,
     visible_fraction, occluded, orders (which orders reached the car).
     """
-    radar = Radar(scn.tunnel, replace(scn.radar_spec, ideal=True), scn.radar_pose)
+    # the exact geometry of points mode, whatever the scenario measures with (the map is
+    # which path orders reach the car; the radar's sensitivity snr_ref_db is kept)
+    radar = Radar(scn.tunnel, replace(scn.radar_spec, ideal=True, measurement="points",
+                                      antenna_pattern=False, road_lobing=False),
+                  scn.radar_pose)
     s_radar, direction = radar_road(scn)
     lo, hi = scn.algorithm.sensing_m
     half = scn.tunnel.road_width_m / 2 - GRID_EDGE_MARGIN_M
