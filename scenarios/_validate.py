@@ -224,15 +224,16 @@ def pd_pooled(rows: list[dict]) -> dict:
 
 
 def entrance_minus_exit(rows: list[dict], method: str = "mmtunnel") -> dict:
-    """Per tunnel, F1 at the entrance minus F1 at the exit, each micro-averaged over
-    that tunnel's runs at that placement; only tunnels run at both."""
+    """Per tunnel, F1 of ``method`` at the entrance minus F1 at the exit, each
+    micro-averaged over that tunnel's runs at that placement; only tunnels with runs
+    of the method at both placements."""
+    have = [r for r in rows if method in r["methods"]]
     out = {}
-    for tunnel in sorted({r["tunnel"] for r in rows}):
-        f1 = {p: micro([r for r in rows if r["tunnel"] == tunnel and r["placement"] == p],
-                       method)["f1"] for p in ("entrance", "exit")}
-        if any(r["tunnel"] == tunnel and r["placement"] == "entrance" for r in rows) and any(
-                r["tunnel"] == tunnel and r["placement"] == "exit" for r in rows):
-            out[tunnel] = f1["entrance"] - f1["exit"]
+    for tunnel in sorted({r["tunnel"] for r in have}):
+        at = {p: [r for r in have if r["tunnel"] == tunnel and r["placement"] == p]
+              for p in ("entrance", "exit")}
+        if at["entrance"] and at["exit"]:
+            out[tunnel] = micro(at["entrance"], method)["f1"] - micro(at["exit"], method)["f1"]
     return out
 
 
