@@ -175,7 +175,7 @@ def run_figures(run_dir: Path) -> dict:
     d = Path(run_dir)
     summary = json.loads((d / "summary.json").read_text())
     truth = pd.read_parquet(d / "truth.parquet", columns=["frame", "vehicle_id", "ds",
-                                                          "in_region"])
+                                                          "in_region", "occluded"])
     cols = ["frame", "vehicle_id", "order"]
     if "purity" in pq.read_schema(d / "points.parquet").names:
         cols.append("purity")
@@ -188,7 +188,9 @@ def run_figures(run_dir: Path) -> dict:
             "placement": summary["placement"],
             "measurement": summary["radar_spec"].get("measurement", "points"),
             "frames": int(summary["frames"]), "methods": methods,
-            "pd": pd_by_range(truth, points), **point_figures(points)}
+            "pd": pd_by_range(truth, points),
+            "pd_visible": pd_by_range(truth[~truth["occluded"].to_numpy(bool)], points),
+            **point_figures(points)}
 
 
 # -- pooling over runs --------------------------------------------------------------------
@@ -211,12 +213,13 @@ def micro_by_range(rows: list[dict], method: str) -> dict:
     return out
 
 
-def pd_pooled(rows: list[dict]) -> dict:
-    """{bin: {"n", "direct", "any"}} vehicle-frame counts summed over ``rows`` and the
-    shares "pd_direct", "pd_any" (NaN in an empty bin)."""
+def pd_pooled(rows: list[dict], key: str = "pd") -> dict:
+    """{bin: {"n", "direct", "any"}} vehicle-frame counts summed over ``rows`` (their
+    ``key``: "pd" all in-region vehicle-frames, "pd_visible" the unoccluded ones) and
+    the shares "pd_direct", "pd_any" (NaN in an empty bin)."""
     out = {}
     for b in BINS:
-        n, direct, anyp = (sum(r["pd"][b][i] for r in rows if b in r["pd"]) for i in range(3))
+        n, direct, anyp = (sum(r[key][b][i] for r in rows if b in r[key]) for i in range(3))
         out[b] = {"n": n, "direct": direct, "any": anyp,
                   "pd_direct": direct / n if n else math.nan,
                   "pd_any": anyp / n if n else math.nan}
@@ -268,6 +271,7 @@ def figures(rows: list[dict]) -> dict:
         "ghost_removal": micro(paper, "ghost_removal"),
         "mmtunnel": micro(paper, "mmtunnel"),
         "pd_by_range": pd_pooled(paper),
+        "pd_visible_by_range": pd_pooled(paper, "pd_visible"),
         "mmtunnel_by_range": {p: micro_by_range([r for r in paper if r["placement"] == p],
                                                 "mmtunnel") for p in ("entrance", "exit")},
         "entrance_minus_exit": entrance_minus_exit(paper),
@@ -325,6 +329,10 @@ def table_rows(figs: dict) -> list[dict]:
                         "no Pd in the paper",
                         lambda f, b=b: _pct(f["pd_by_range"][b]["pd_any"])))
     for b in BINS:
+        rows.append(row(f"Pd, a direct point, unoccluded vehicle-frames, ds {b} m",
+                        "not reported", "no Pd in the paper",
+                        lambda f, b=b: _pct(f["pd_visible_by_range"][b]["pd_direct"])))
+    for b in BINS:
         rows.append(row(f"mmtunnel F1 at the entrance, ds {b} m", "> 94 %",
                         "Sec. 3.2.8, Fig. 16(a)",
                         lambda f, b=b: _pct(f["mmtunnel_by_range"]["entrance"][b]["f1"])))
@@ -371,7 +379,8 @@ def markdown(figs: dict, runs: dict) -> str:
     n = {m: f["paper_scenarios"] for m, f in figs.items()}
     lines += ["", f"Paper scenarios pooled per mode: {n} of {len(PAPER_SCENARIOS)}. Micro: TP, "
               "FP, FN summed over the scenarios. Pd: share of the in-region vehicle-frames "
-              "(truth in_region) with at least one point of that vehicle. Spatial lag: the "
+              "(truth in_region; unoccluded: also not truth occluded) with at least one "
+              "(direct) point of that vehicle. Spatial lag: the "
               "mean over detected vehicles.", "",
               "Note on Sec. 3.2.4: " + ENTRANCE_EXIT_QUOTE, "",
               "| mode | scenario | raw F1 | ghost-removal recall | mmtunnel F1 | points/frame "

@@ -69,7 +69,8 @@ def run_row(name, tunnel, placement, counts, lag=math.nan, detected=0, **extra):
     methods = {m: {"tp": c[0], "fp": c[1], "fn": c[2], "spatial_lag_m": lag,
                    "vehicles_detected": detected, "by_range": {}} for m, c in counts.items()}
     return {"scenario": name, "tunnel": tunnel, "placement": placement, "frames": 10,
-            "methods": methods, "pd": {b: [0, 0, 0] for b in V.BINS}, "points": 0,
+            "methods": methods, "pd": {b: [0, 0, 0] for b in V.BINS},
+            "pd_visible": {b: [0, 0, 0] for b in V.BINS}, "points": 0,
             "ghost_points": 0, "purity_n": 0, "purity_sum": 0.0} | extra
 
 
@@ -178,6 +179,11 @@ def test_the_script_runs_one_short_scenario_in_both_modes_and_resumes(tmp_path, 
         assert n == len(tr)
         assert sum(v["direct"] for v in f["pd_by_range"].values()) == int(direct.sum())
         assert sum(v["any"] for v in f["pd_by_range"].values()) == int(anyp.sum())
+        vis = truth[truth["in_region"] & ~truth["occluded"]][["frame", "vehicle_id"]]
+        dvis = vis.merge(points[points["order"] == 1][["frame", "vehicle_id"]]).drop_duplicates()
+        pv = f["pd_visible_by_range"].values()
+        assert sum(v["n"] for v in pv) == len(vis)
+        assert sum(v["direct"] for v in pv) == len(dvis)
         assert f["points_per_frame"] == pytest.approx(len(points) / 30, rel=1e-12)
         assert f["ghost_share"] == pytest.approx(float((points["order"] >= 2).mean()),
                                                  rel=1e-12)
