@@ -4,7 +4,9 @@ geometry given, numerical integration, the binomial law)."""
 
 from __future__ import annotations
 
+import hashlib
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -373,3 +375,122 @@ def test_good_edge_specs_are_accepted():
     ArraySpec(n_tx=3, n_rx=4, tx_spacing_wl=1.0)  # overlapping virtual elements
     ArraySpec(n_tx=1, n_rx=1, angle_fft_size=2)
     ArraySpec(cfar_guard=0, cfar_train=1, max_peaks_per_cell=1)
+
+
+# -- frozen outputs: measure_paths reproduces a recorded run --------------------------------
+# tests/data/array_reference.npz holds what measure_paths (and range_doppler_cells) returned
+# for the frames below before the array core was optimised (issue 13's speed target); a
+# faster implementation must give the same rows and draw the same random numbers.
+# Regenerate only on purpose: .venv/bin/python tests/data/make_array_reference.py
+
+REFERENCE = Path(__file__).parent / "data" / "array_reference.npz"
+
+#: the layouts and processing settings the frames exercise: the default 3 x 4, the
+#: datasheet's 6 x 8 (radar_model/datasheets/asn850.toml) with a 64- and a 128-point angle
+#: FFT, overlapping virtual arrays (tx_spacing_wl = 1.0 and 0.5 with 4 RX), rect windows
+#: with 4 peaks per cell, two channels, few chirps (Doppler wrap of the CFAR ring and, at 4
+#: chirps, of the Hann lobe onto itself), an odd chirp count with mixed windows
+REFERENCE_SPECS = [
+    {},
+    {"n_tx": 6, "n_rx": 8, "rx_spacing_wl": 0.5, "tx_spacing_wl": 4.0, "angle_fft_size": 64},
+    {"n_tx": 6, "n_rx": 8, "rx_spacing_wl": 0.5, "tx_spacing_wl": 4.0, "angle_fft_size": 128,
+     "carrier_hz": 76.5e9, "max_range_m": 350.0},
+    {"n_tx": 3, "n_rx": 4, "tx_spacing_wl": 1.0},
+    {"n_tx": 4, "n_rx": 4, "tx_spacing_wl": 0.5, "angle_fft_size": 32},
+    {"range_window": "rect", "doppler_window": "rect", "angle_window": "hann",
+     "max_peaks_per_cell": 4, "cfar_guard": 1, "cfar_train": 3},
+    {"n_tx": 1, "n_rx": 2, "angle_fft_size": 8, "pfa": 1e-3, "azimuth_fov_rad": 0.5},
+    {"n_tx": 2, "n_rx": 4, "n_chirps": 16, "range_window": "hamming",
+     "doppler_window": "hamming"},
+    {"n_tx": 2, "n_rx": 2, "n_chirps": 4, "cfar_guard": 0, "cfar_train": 1, "max_range_m": 60.0,
+     "pfa": 1e-2},
+    {"n_chirps": 255, "range_window": "hamming", "doppler_window": "rect", "cfar_train": 6,
+     "max_peaks_per_cell": 3},
+]
+#: (spec row, input seed, rng seed) per frame
+REFERENCE_FRAMES = [(k % len(REFERENCE_SPECS), 1000 + k, 2000 + k) for k in range(30)]
+#: frames whose range_doppler_cells are recorded too (small ones)
+REFERENCE_CELLS = (6, 7, 8, 18)
+
+
+def reference_inputs(spec: ArraySpec, seed: int):
+    """Paths of one synthetic frame: vehicles as clusters of paths (a few metres, a fraction
+    of a m/s and of a degree wide, a third of them order-2-like with departure != arrival),
+    SNR -10..35 dB per channel, random carrier phase; plus paths outside the range gate,
+    a NaN and an infinite Doppler, exact duplicates, a zero amplitude, speeds beyond the
+    unambiguous one, targets outside the field of view and at both range edges."""
+    rng = np.random.default_rng(seed)
+    n_veh = int(rng.integers(2, 16))
+    cols = [[], [], [], [], []]
+    r_max = spec.max_range_m
+    for _ in range(n_veh):
+        n = int(rng.integers(1, 60))
+        r0 = rng.uniform(-2.0, r_max + 2.0)
+        v0 = rng.uniform(-1.3, 1.3) * spec.max_speed_mps
+        az0 = rng.uniform(-0.2, 0.2)
+        dep = az0 + rng.normal(0, 0.01, n)
+        arr = np.where(rng.random(n) < 0.33, az0 + rng.normal(0, 0.04, n), dep)
+        snr = 10 ** (rng.uniform(-10, 35, n) / 10)
+        amp = np.sqrt(snr) * np.exp(2j * np.pi * rng.random(n))
+        for c, v in zip(cols, (r0 + rng.uniform(-3, 3, n), v0 + rng.normal(0, 0.3, n), dep,
+                               arr, amp)):
+            c.append(v)
+    r, v, dep, arr, amp = (np.concatenate(c) for c in cols)
+    r = np.r_[r, -1.0, r_max + 1.0, 0.0, r_max, 0.5 * r_max, 0.5 * r_max, 0.3 * r_max]
+    v = np.r_[v, 1.0, 1.0, -2.0, 3.0, np.nan, np.inf, 0.0]
+    dep = np.r_[dep, 0.0, 0.0, 0.01, -0.02, 0.0, 0.0, 0.0]
+    arr = np.r_[arr, 0.0, 0.0, 0.01, -0.02, 0.0, 0.0, 0.0]
+    amp = np.r_[amp, 30.0, 30.0, 40.0, 40j, 30.0, 30.0, 0.0]
+    dup = rng.integers(0, len(r) - 7, 3)                  # exact copies of three paths
+    return (np.r_[r, r[dup]], np.r_[v, v[dup]], np.r_[dep, dep[dup]], np.r_[arr, arr[dup]],
+            np.r_[amp, amp[dup]])
+
+
+#: floats computed from the cells' coherent sums may move in the last bits when the sum
+#: over paths is taken in another order (a faster product); everything else is exact
+SUM_ORDER_REL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def reference():
+    with np.load(REFERENCE) as f:
+        return dict(f)
+
+
+@pytest.mark.parametrize("i", range(len(REFERENCE_FRAMES)))
+def test_measure_paths_reproduces_the_recorded_frames(reference, i):
+    row, seed, rseed = REFERENCE_FRAMES[i]
+    spec = ArraySpec(**REFERENCE_SPECS[row])
+    rng = np.random.default_rng(rseed)
+    got = measure_paths(spec, rng, *reference_inputs(spec, seed))
+    want = reference[f"peaks_{i}"]
+    assert got.dtype == PEAK_DTYPE and len(got) == len(want)
+    for name in ("path", "n_paths", "range_bin", "doppler_bin", "purity"):
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+    for name in ("range", "v_d", "snr_db", "azimuth"):
+        np.testing.assert_allclose(got[name], want[name], rtol=SUM_ORDER_REL, atol=1e-12,
+                                   err_msg=name)
+    # the same random numbers were drawn: the generator is where the recording left it
+    assert rng.random() == reference[f"next_{i}"]
+
+
+def _digest(a: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+
+
+@pytest.mark.parametrize("i", REFERENCE_CELLS)
+def test_range_doppler_cells_reproduce_the_recorded_frames(reference, i):
+    row, seed, rseed = REFERENCE_FRAMES[i]
+    spec = ArraySpec(**REFERENCE_SPECS[row])
+    cells = range_doppler_cells(spec, np.random.default_rng(rseed), *reference_inputs(spec, seed))
+    for name in ("cut", "cfar", "local_max", "n_train"):
+        np.testing.assert_array_equal(getattr(cells, name), reference[f"cells_{i}_{name}"],
+                                      err_msg=name)
+    rows = np.flatnonzero(cells.index >= 0)
+    np.testing.assert_array_equal(np.stack([rows, cells.index[rows]]),
+                                  reference[f"cells_{i}_index"])
+    for name in ("train_sum", "power", "x"):
+        np.testing.assert_allclose(getattr(cells, name), reference[f"cells_{i}_{name}"],
+                                   rtol=SUM_ORDER_REL, atol=1e-12, err_msg=name)
+    for name in ("seen", "steer", "pair_key", "pair_path", "pair_coef"):   # bit for bit
+        assert _digest(getattr(cells, name)) == str(reference[f"cells_{i}_{name}"]), name
