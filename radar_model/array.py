@@ -288,12 +288,19 @@ def window_response(name: str, n: int, nu) -> np.ndarray:
                                                                  1.0),
                         sign * s_pi / np.where(small, 1.0, s))
 
-    out = a[0] * rho(nu, 1.0) + 0j
+    # the sum in real and imaginary parts (a product by a real or an imaginary number is
+    # one real product per part: the same roundings as the complex arithmetic, fewer passes)
+    re, im = a[0] * rho(nu, 1.0), 0.0
     for k in range(1, len(a)):
         c = np.exp(1j * np.pi * k * (n - 1) / n)
         sign = float((-1) ** k)
-        out = out + sign * a[k] / 2 * (c * rho(nu + k, sign) + np.conj(c) * rho(nu - k, sign))
-    return np.exp(1j * np.pi * nu * (n - 1) / n) * out / (a[0] * n)
+        r1, r2 = rho(nu + k, sign), rho(nu - k, sign)
+        f = sign * a[k] / 2
+        re = re + f * (c.real * r1 + c.real * r2)
+        im = im + f * (c.imag * r1 - c.imag * r2)
+    # exp(j y) = cos y + j sin y with y = pi nu (N-1) / N (numpy divides by N as x (1/N))
+    y = np.pi * nu * (n - 1) * (1.0 / n)
+    return (np.cos(y) + 1j * np.sin(y)) * (re + 1j * im) / (a[0] * n)
 
 
 @functools.lru_cache(maxsize=64)
@@ -348,8 +355,11 @@ def _steering(spec: ArraySpec, az_dep, az_arr) -> np.ndarray:
     """(P, M) channel responses a_tx(dep) (x) a_rx(arr), TX-major (channel m n_rx + n)."""
     m = np.arange(spec.n_tx) * spec.tx_spacing_wl
     n = np.arange(spec.n_rx) * spec.rx_spacing_wl
-    a_tx = np.exp(2j * np.pi * np.sin(az_dep)[:, None] * m[None, :])
-    a_rx = np.exp(2j * np.pi * np.sin(az_arr)[:, None] * n[None, :])
+    # exp(j 2 pi sin(az) x) as cos + j sin of the same rounded phase (bit for bit)
+    y_tx = 2 * np.pi * np.sin(az_dep)[:, None] * m[None, :]
+    y_rx = 2 * np.pi * np.sin(az_arr)[:, None] * n[None, :]
+    a_tx = np.cos(y_tx) + 1j * np.sin(y_tx)
+    a_rx = np.cos(y_rx) + 1j * np.sin(y_rx)
     return (a_tx[:, :, None] * a_rx[:, None, :]).reshape(len(az_dep), -1)
 
 
@@ -363,10 +373,16 @@ def _grid(spec: ArraySpec):
     if spec.grid_size == spec.n_virtual:           # filled: channel m n_rx + n is element pos
         return count, lambda ch: ch
     scale = 1.0 / count[pos]
+    # np.add.at(out, (:, pos), v) adds the channels of one element in channel order; so do
+    # these layers: layer r holds each element's r-th channel (no element twice in a layer)
+    rank = np.array([np.sum(pos[:c] == pos[c]) for c in range(len(pos))])
+    layers = [(np.flatnonzero(rank == r), pos[rank == r]) for r in range(rank.max() + 1)]
 
     def to_grid(ch):
         out = np.zeros((len(ch), spec.grid_size), complex)
-        np.add.at(out, (slice(None), pos), ch * scale[None, :])
+        v = ch * scale[None, :]
+        for c, g in layers:
+            out[:, g] += v[:, c]
         return out
     return count, to_grid
 
@@ -425,10 +441,103 @@ class RDCells:
     local_max: np.ndarray
 
 
-def range_doppler_cells(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mps,
-                        az_dep, az_arr, amp) -> RDCells | None:
-    """Stages 1-3 of the module docstring (placement, noise, CA-CFAR) for the paths of
-    measure_paths (same arguments); None when no path is inside the range gate."""
+# -- one frame's cells, computed on a padded index grid ---------------------------------
+#
+# Cells are keys k = range_bin * n_chirps + doppler_bin. A frame's computed cells are
+# found and looked up on a grid padded by h = cfar_guard + cfar_train + 1 cells on every
+# side (w = n_chirps + 2 h wide): padded range rows stay empty (outside the gate), the
+# Doppler padding repeats the wrapped columns. A CFAR ring, a 3 x 3 or a lobe block about
+# a cell is then one constant table of flat offsets (_Pad), with no modulo and no bounds
+# test per cell, and ``idx`` (row + 1 in ``power``, 0 = not computed) is one lookup.
+
+
+@dataclass(frozen=True)
+class _Pad:
+    h: int
+    w: int
+    n_rows: int                 # n_range_bins + 2 h
+    ring: np.ndarray            # (N,) flat offsets of the CFAR ring, _ring_offsets' order
+    d1: np.ndarray              # (9,) flat offsets of the 3 x 3
+    lobe: np.ndarray            # (R D,) the placement lobe block, range-major like coef
+    n_ring_row: np.ndarray      # (n_range_bins,) ring cells inside the gate, per CUT row
+
+
+@functools.lru_cache(maxsize=16)
+def _pad(spec: ArraySpec) -> _Pad:
+    nr, nd = spec.n_range_bins, spec.n_chirps
+    h = spec.cfar_guard + spec.cfar_train + 1       # <= n_chirps (__post_init__)
+    w = nd + 2 * h
+    trr, trd = _ring_offsets(spec)
+    Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
+    lr, ld = np.meshgrid(np.arange(-Lr, Lr + 1), np.arange(-Ld, Ld + 1), indexing="ij")
+    n_ring_row = np.zeros(nr, np.int64)
+    for d in range(-(h - 1), h):                    # ring cells d rows away count if inside
+        n_ring_row[max(0, -d):min(nr, nr - d)] += int(np.sum(trr == d))
+    return _Pad(h=h, w=w, n_rows=nr + 2 * h, ring=_frozen(trr * w + trd),
+                d1=_frozen(_D1[0] * w + _D1[1]), lobe=_frozen((lr * w + ld).ravel()),
+                n_ring_row=_frozen(n_ring_row))
+
+
+def _sorted_unique(k: np.ndarray) -> np.ndarray:
+    k = np.sort(k)
+    return k[np.r_[True, k[1:] != k[:-1]]]
+
+
+def _keys_about(kr, kd, dr, dd, nr: int, nd: int) -> np.ndarray:
+    """Keys of the cells (kr + dr, kd + dd mod nd) inside the range gate, sorted, once each."""
+    rr = kr[:, None] + dr[None, :]
+    good = (rr >= 0) & (rr < nr)
+    return _sorted_unique((rr * nd + (kd[:, None] + dd[None, :]) % nd)[good])
+
+
+def _coherent_sum(coef, steer, target, n_sig) -> np.ndarray:
+    """(n_sig, M) per signal cell the sum over the (path, cell) placements of coef x steer:
+    coef, target (P', L) each path's lobe coefficients and cells (row + 1 in x, 0 outside
+    the gate). A sparse (S, P') @ (P', M) product whose rows list their paths in input
+    order (the canonical CSR form, duplicates summed), so each cell adds its paths one
+    after another in input order, as the (cell, path) COO matrix it replaces did."""
+    P, L = target.shape
+    t = target.ravel()
+    key = t.astype(np.uint16) if n_sig < 65535 else t   # 16 bits: a radix sort
+    order = np.argsort(key, kind="stable")            # by cell, then path (row-major)
+    indptr = np.zeros(n_sig + 2, np.int64)
+    indptr[1:] = np.cumsum(np.bincount(t, minlength=n_sig + 1))
+    place = scipy.sparse.csr_matrix((coef.ravel()[order], order // L, indptr),
+                                    shape=(n_sig + 1, P))
+    place.sum_duplicates()                            # a lobe wrapped onto itself (few chirps)
+    return (place @ steer)[1:]
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """One frame's cells (range_doppler_cells publishes them as RDCells): seen, coef
+    (P', R, D), steer (P', M) per path in gate; the paths grouped by nearest cell:
+    perm sorts them by it (position q is path perm[q], a row of seen), group g holds
+    positions starts[g] ... + cnt[g], nearest cell cen[g] (key); sig, train (keys) the
+    signal and training-only cells; idx the padded lookup (row + 1 in power); x, power,
+    cut (+ cut_pad, padded), t_sum, n_tr, cfar, local_max as RDCells."""
+
+    seen: np.ndarray
+    perm: np.ndarray
+    coef: np.ndarray
+    steer: np.ndarray
+    starts: np.ndarray
+    cnt: np.ndarray
+    cen: np.ndarray
+    sig: np.ndarray
+    train: np.ndarray
+    idx: np.ndarray
+    x: np.ndarray
+    power: np.ndarray
+    cut: np.ndarray
+    cut_pad: np.ndarray
+    t_sum: np.ndarray
+    n_tr: np.ndarray
+    cfar: np.ndarray
+    local_max: np.ndarray
+
+
+def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _Frame | None:
     r = np.asarray(range_m, dtype=float)
     vd = np.asarray(doppler_mps, dtype=float)
     dep = np.asarray(az_dep, dtype=float)
@@ -439,87 +548,107 @@ def range_doppler_cells(spec: ArraySpec, rng: np.random.Generator, range_m, dopp
         if v.shape != (n_paths,):
             raise ValueError(f"measure_paths: {name} must have shape ({n_paths},), got {v.shape}")
     nr, nd = spec.n_range_bins, spec.n_chirps
+    pad = _pad(spec)
     fr = r / spec.range_res_m
     fd = vd / spec.doppler_res_mps
     seen = np.flatnonzero((fr >= 0) & (fr <= nr - 1) & np.isfinite(fd))
     if len(seen) == 0:
         return None
-    fr, fd, a = fr[seen], fd[seen], a[seen]
-    kr0, kd0 = np.rint(fr).astype(np.int64), np.rint(fd).astype(np.int64)
+    kr0, kd0 = np.rint(fr[seen]).astype(np.int64), np.rint(fd[seen]).astype(np.int64)
+    key = kr0 * nd + kd0 % nd                         # the paths' nearest cells
+    perm = np.argsort(key, kind="stable")
+    ks = key[perm]
+    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    cnt = np.diff(np.r_[starts, len(ks)])
+    cen = ks[starts]
+    cen_r, cen_d = cen // nd, cen % nd
 
-    # 1. placement: (path, cell) pairs over the main lobes, coherent coefficients
+    # 1. placement: per path its lobes' coherent coefficients (P', R, D)
     Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
-    orr = np.arange(-Lr, Lr + 1)
-    odd = np.arange(-Ld, Ld + 1)
-    pr = kr0[:, None] + orr[None, :]                                   # (P, 2Lr+1)
-    pd = kd0[:, None] + odd[None, :]                                   # (P, 2Ld+1)
-    wr = window_response(spec.range_window, nr, fr[:, None] - pr)
-    wd = window_response(spec.doppler_window, nd, fd[:, None] - pd)
-    coef = a[:, None, None] * wr[:, :, None] * wd[:, None, :]          # (P, R, D)
+    pr = kr0[:, None] + np.arange(-Lr, Lr + 1)[None, :]
+    pd = kd0[:, None] + np.arange(-Ld, Ld + 1)[None, :]
+    wr = window_response(spec.range_window, nr, fr[seen][:, None] - pr)
+    wd = window_response(spec.doppler_window, nd, fd[seen][:, None] - pd)
+    coef = a[seen][:, None, None] * wr[:, :, None] * wd[:, None, :]
+    steer = _steering(spec, dep[seen], arr[seen])
+
+    # 2. the cell sets: cells under test (3 x 3 about each nearest cell), signal cells
+    # (5 x 5: the lobes and the CUTs' neighbours, full channels), training-only cells
+    # (the CUTs' rings outside the signal cells, power only)
+    cut = _keys_about(cen_r, cen_d, *_D1, nr, nd)
+    sig = _keys_about(cen_r, cen_d, *_D2, nr, nd)
+    h, w = pad.h, pad.w
+    cut_pad = (cut // nd + h) * w + cut % nd + h
+    ring = cut_pad[:, None] + pad.ring[None, :]                        # (C, N)
+    mark = np.zeros(pad.n_rows * w, bool)
+    mark[ring] = True
+    m2 = mark.reshape(pad.n_rows, w)
+    core = m2[h:h + nr, h:h + nd]
+    core[:, nd - h:] |= m2[h:h + nr, :h]              # fold the Doppler padding back
+    core[:, :h] |= m2[h:h + nr, nd + h:]
+    in_ring = core.flatten()
+    in_ring[sig] = False
+    train = np.flatnonzero(in_ring)
+    S, T = len(sig), len(train)
+    idx = np.zeros(pad.n_rows * w, np.int64)
+    idx[(sig // nd + h) * w + sig % nd + h] = np.arange(1, S + 1)
+    idx[(train // nd + h) * w + train % nd + h] = np.arange(S + 1, S + T + 1)
+    i2 = idx.reshape(pad.n_rows, w)
+    i2[h:h + nr, :h] = i2[h:h + nr, nd:nd + h]        # the Doppler padding: wrapped copies
+    i2[h:h + nr, nd + h:] = i2[h:h + nr, h:2 * h]
+
+    # 3. the cells' channels: coherent sum of the placements plus noise; NCI power
+    M = spec.n_virtual
+    sigma2 = spec.noise_power * enbw_bins(spec.range_window, nr) * enbw_bins(
+        spec.doppler_window, nd)
+    target = idx[((kr0 + h) * w + kd0 % nd + h)[:, None] + pad.lobe[None, :]]
+    signal = _coherent_sum(coef.reshape(len(seen), -1), steer, target, S)
+    noise = rng.standard_normal((S, M, 2))
+    x = signal + math.sqrt(sigma2 / 2) * (noise[..., 0] + 1j * noise[..., 1])
+    power = np.concatenate([np.sum(x.real ** 2 + x.imag ** 2, axis=1),
+                            sigma2 * rng.gamma(M, 1.0, T)])
+
+    # 4. CA-CFAR and the local maximum, on the cells under test
+    t_sum = np.concatenate([[0.0], power])[idx[ring]].sum(axis=1)
+    n_tr = pad.n_ring_row[cut // nd]
+    n_full = len(pad.ring)
+    alpha = np.full(len(cut), cfar_alpha(n_full, M, spec.pfa))
+    edge = np.flatnonzero(n_tr != n_full)             # CUTs whose ring leaves the gate
+    if len(edge):
+        alpha[edge] = [cfar_alpha(int(n), M, spec.pfa) for n in n_tr[edge]]
+    p_cut = power[idx[cut_pad] - 1]
+    nb_p = np.concatenate([[-np.inf], power])[idx[cut_pad[:, None] + pad.d1[None, :]]]
+    return _Frame(seen=seen, perm=perm, coef=coef, steer=steer, starts=starts, cnt=cnt,
+                  cen=cen, sig=sig, train=train, idx=idx, x=x, power=power, cut=cut,
+                  cut_pad=cut_pad, t_sum=t_sum, n_tr=n_tr,
+                  cfar=p_cut > alpha * t_sum / n_tr, local_max=p_cut >= nb_p.max(axis=1))
+
+
+def range_doppler_cells(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mps,
+                        az_dep, az_arr, amp) -> RDCells | None:
+    """Stages 1-3 of the module docstring (placement, noise, CA-CFAR) for the paths of
+    measure_paths (same arguments); None when no path is inside the range gate."""
+    f = _frame(spec, rng, range_m, doppler_mps, az_dep, az_arr, amp)
+    if f is None:
+        return None
+    nr, nd = spec.n_range_bins, spec.n_chirps
+    coef = f.coef
+    Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
+    fr = np.asarray(range_m, dtype=float)[f.seen] / spec.range_res_m
+    fd = np.asarray(doppler_mps, dtype=float)[f.seen] / spec.doppler_res_mps
+    pr = np.rint(fr).astype(np.int64)[:, None] + np.arange(-Lr, Lr + 1)[None, :]
+    pd = np.rint(fd).astype(np.int64)[:, None] + np.arange(-Ld, Ld + 1)[None, :]
     cr = np.broadcast_to(pr[:, :, None], coef.shape)
     cd = np.broadcast_to(pd[:, None, :] % nd, coef.shape)
     pp = np.broadcast_to(np.arange(len(fr))[:, None, None], coef.shape)
     ok = (cr >= 0) & (cr < nr)
-    pair_key = (cr * nd + cd)[ok]
-    pair_path, pair_coef = pp[ok], coef[ok]
-
-    # 2. the cell sets: cells under test (3 x 3 about each nearest bin), signal cells
-    # (the lobes and the CUTs' neighbours: full channels), training cells (power only)
-    def keys_about(kr, kd, dr, dd):
-        rr = kr[:, None] + dr[None, :]
-        cc = (kd[:, None] + dd[None, :]) % nd
-        good = (rr >= 0) & (rr < nr)
-        return (rr * nd + cc)[good]
-
-    d1r, d1d = _D1
-    centre = np.unique(kr0 * nd + kd0 % nd)        # the paths' nearest cells, once each
-    mark = np.zeros(nr * nd, np.int8)
-    mark[keys_about(centre // nd, centre % nd, d1r, d1d)] = 1
-    cut = np.flatnonzero(mark == 1)
-    d2r, d2d = _D2
-    trr, trd = _ring_offsets(spec)
-    mark[keys_about(cut // nd, cut % nd, trr, trd)] = 3
-    # the 5 x 5 about each nearest cell holds every CUT, its neighbours and (LOBE_BINS <= 2)
-    # every placed pair
-    mark[keys_about(centre // nd, centre % nd, d2r, d2d)] = 2
-    sig = np.flatnonzero(mark == 2)
-    train_only = np.flatnonzero(mark == 3)
     index = np.full(nr * nd, -1, np.int64)
-    index[sig] = np.arange(len(sig))
-    index[train_only] = len(sig) + np.arange(len(train_only))
-
-    # 3. the cells' channels: coherent sum of the pairs plus noise; NCI power
-    M = spec.n_virtual
-    sigma2 = spec.noise_power * enbw_bins(spec.range_window, nr) * enbw_bins(
-        spec.doppler_window, nd)
-    steer = _steering(spec, dep[seen], arr[seen])                      # (P, M)
-    # x[c] = sum over the pairs (p, c) of coef * steer[p]: a sparse (S, P) @ (P, M) product
-    place = scipy.sparse.csr_matrix((pair_coef, (index[pair_key], pair_path)),
-                                    shape=(len(sig), len(fr)))
-    noise = rng.standard_normal((len(sig), M, 2))
-    x = place @ steer + math.sqrt(sigma2 / 2) * (noise[..., 0] + 1j * noise[..., 1])
-    power = np.concatenate([np.sum(x.real ** 2 + x.imag ** 2, axis=1),
-                            sigma2 * rng.gamma(M, 1.0, len(train_only))])
-
-    # 4. CA-CFAR and the local maximum, on the cells under test
-    ckr, ckd = cut // nd, cut % nd
-    tr_r = ckr[:, None] + trr[None, :]
-    tr_k = tr_r * nd + (ckd[:, None] + trd[None, :]) % nd
-    t_ok = (tr_r >= 0) & (tr_r < nr)
-    t_sum = np.where(t_ok, power[index[np.where(t_ok, tr_k, 0)]], 0.0).sum(axis=1)
-    n_tr = t_ok.sum(axis=1)
-    sizes, which = np.unique(n_tr, return_inverse=True)
-    alpha = np.array([cfar_alpha(int(n), M, spec.pfa) for n in sizes])[which.ravel()]
-    p_cut = power[index[cut]]
-    detected = p_cut > alpha * t_sum / n_tr
-    nb_r = ckr[:, None] + d1r[None, :]
-    nb_k = nb_r * nd + (ckd[:, None] + d1d[None, :]) % nd
-    nb_ok = (nb_r >= 0) & (nb_r < nr)
-    nb_p = np.where(nb_ok, power[index[np.where(nb_ok, nb_k, 0)]], -np.inf)
-    return RDCells(seen=seen, steer=steer, pair_key=pair_key, pair_path=pair_path,
-                   pair_coef=pair_coef, index=index, x=x, power=power, cut=cut,
-                   train_sum=t_sum, n_train=n_tr, cfar=detected,
-                   local_max=p_cut >= nb_p.max(axis=1))
+    index[f.sig] = np.arange(len(f.sig))
+    index[f.train] = len(f.sig) + np.arange(len(f.train))
+    return RDCells(seen=f.seen, steer=f.steer, pair_key=(cr * nd + cd)[ok],
+                   pair_path=pp[ok], pair_coef=coef[ok], index=index, x=f.x, power=f.power,
+                   cut=f.cut, train_sum=f.t_sum, n_train=f.n_tr, cfar=f.cfar,
+                   local_max=f.local_max)
 
 
 def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mps, az_dep,
@@ -535,38 +664,36 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     training cells' powers. Inputs are not changed. Rows ordered by cell (range bin,
     then Doppler bin), then by decreasing beam power.
     """
-    cells = range_doppler_cells(spec, rng, range_m, doppler_mps, az_dep, az_arr, amp)
-    if cells is None:
+    f = _frame(spec, rng, range_m, doppler_mps, az_dep, az_arr, amp)
+    if f is None:
         return np.zeros(0, PEAK_DTYPE)
-    seen, steer, pair_key, pair_path, pair_coef = (
-        cells.seen, cells.steer, cells.pair_key, cells.pair_path, cells.pair_coef)
-    index, x, power, cut = cells.index, cells.x, cells.power, cells.cut
-    nr, nd, M = spec.n_range_bins, spec.n_chirps, spec.n_virtual
-    ckr, ckd = cut // nd, cut % nd
-    det = np.flatnonzero(cells.cfar & cells.local_max)
+    det = np.flatnonzero(f.cfar & f.local_max)
     if len(det) == 0:
         return np.zeros(0, PEAK_DTYPE)
-    t_sum, n_tr, p_cut = cells.train_sum, cells.n_train, power[index[cut]]
-    dcell, dkr, dkd = cut[det], ckr[det], ckd[det]
-    noise_hat = t_sum[det] / (n_tr[det] * M)                          # per channel
+    nd, M = spec.n_chirps, spec.n_virtual
+    pad = _pad(spec)
+    dcell, dpad = f.cut[det], f.cut_pad[det]
+    dkr, dkd = dcell // nd, dcell % nd
+    noise_hat = f.t_sum[det] / (f.n_tr[det] * M)                     # per channel
 
-    # range and Doppler interpolation on log P (neighbours are signal cells)
-    def logp(kr, kd):
-        good = (kr >= 0) & (kr < nr)
-        k = np.where(good, kr, 0) * nd + kd % nd
-        return np.where(good, np.log(power[index[k]]), np.nan)
+    # range and Doppler interpolation on log P (neighbours are signal cells; a range
+    # neighbour outside the gate is NaN)
+    p_nan = np.concatenate([[np.nan], f.power])
 
-    l0 = np.log(p_cut[det])
-    lrm, lrp = logp(dkr - 1, dkd), logp(dkr + 1, dkd)
+    def logp(offset):
+        return np.log(p_nan[f.idx[dpad + offset]])
+
+    l0 = np.log(f.power[f.idx[dpad] - 1])
+    lrm, lrp = logp(-pad.w), logp(pad.w)
     edge = np.isnan(lrm) | np.isnan(lrp)
     d_r, _ = _parabolic(np.where(edge, l0, lrm), l0, np.where(edge, l0, lrp))
-    d_d, _ = _parabolic(logp(dkr, dkd - 1), l0, logp(dkr, dkd + 1))
+    d_d, _ = _parabolic(logp(-1), l0, logp(1))
 
     # 5. beamforming: channels -> grid (averaging coincident elements) -> window -> FFT
     G, F = spec.grid_size, spec.angle_fft_size
     count, to_grid = _grid(spec)
     win = _angle_window(spec.angle_window, G)
-    beam = np.fft.fft(to_grid(x[index[dcell]]) * win[None, :], n=F, axis=1)
+    beam = np.fft.fft(to_grid(f.x[f.idx[dpad] - 1]) * win[None, :], n=F, axis=1)
     bp = beam.real ** 2 + beam.imag ** 2                               # (D, F)
     bn = noise_hat * np.sum(win ** 2 / count)                          # beam noise power
     left, right = np.roll(bp, 1, axis=1), np.roll(bp, -1, axis=1)
@@ -592,20 +719,31 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     if len(rows) == 0:
         return np.zeros(0, PEAK_DTYPE)
 
-    # 6. truth: every pair feeding the peak's cell, beamformed alone at the peak's bin
-    in_det = np.zeros(nr * nd, bool)
-    in_det[dcell] = True
-    mine = np.flatnonzero(in_det[pair_key])       # the pairs feeding a detected cell
-    order = mine[np.argsort(pair_key[mine], kind="stable")]
-    sk = pair_key[order]
-    pcell = dcell[rows]
-    lo, hi = np.searchsorted(sk, pcell, "left"), np.searchsorted(sk, pcell, "right")
-    cnt = hi - lo
+    # 6. truth: every pair feeding the peak's cell, beamformed alone at the peak's bin.
+    # The pairs of detected cell d: the paths of each group whose lobe block covers d
+    # (range offset i, Doppler offsets j), in the order of the placements (path, i, j)
+    Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
+    cen_r, cen_d = f.cen // nd, f.cen % nd
+    i_off = dkr[:, None] - cen_r[None, :] + Lr                         # (D, G)
+    j = np.arange(2 * Ld + 1)
+    hit = ((i_off >= 0) & (i_off <= 2 * Lr))[:, :, None] & (
+        (cen_d[None, :, None] + j[None, None, :] - Ld) % nd == dkd[:, None, None])
+    hd, hg, hj = np.nonzero(hit)
+    n_h = f.cnt[hg]
+    q = np.repeat(f.starts[hg] - np.cumsum(n_h) + n_h, n_h) + np.arange(n_h.sum())  # rows
+    q_d, q_j = np.repeat(hd, n_h), np.repeat(hj, n_h)
+    q_i = np.repeat(i_off[hd, hg], n_h)
+    q_path = f.perm[q]
+    order = np.lexsort((q_j, q_path, q_d))
+    per_cell = np.bincount(q_d, minlength=len(det))
+    cnt = per_cell[rows]
+    lo = (np.cumsum(per_cell) - per_cell)[rows]
     peak_of = np.repeat(np.arange(len(rows)), cnt)
     pair_of = order[np.repeat(lo - np.cumsum(np.r_[0, cnt[:-1]]), cnt) + np.arange(cnt.sum())]
     expo = np.exp(-2j * np.pi * np.outer(pk_bin, np.arange(G)) / F) * win[None, :]   # (N, G)
-    gsteer = to_grid(steer[pair_path[pair_of]])                        # (Q', G)
-    val = pair_coef[pair_of] * (gsteer * expo[peak_of]).sum(axis=1)
+    qp = q_path[pair_of]
+    gsteer = to_grid(f.steer[qp])                                      # (Q', G)
+    val = f.coef[qp, q_i[pair_of], q_j[pair_of]] * (gsteer * expo[peak_of]).sum(axis=1)
     pw = val.real ** 2 + val.imag ** 2
     total = np.bincount(peak_of, weights=pw, minlength=len(rows))
     starts = np.r_[0, np.cumsum(cnt)[:-1]]
@@ -621,7 +759,7 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     out["v_d"] = dop * spec.doppler_res_mps
     out["azimuth"] = np.arcsin(u)
     out["snr_db"] = 10 * (lvert - np.log(bn[rows])) / math.log(10)
-    out["path"] = seen[pair_path[pair_of[first]]]
+    out["path"] = f.seen[q_path[pair_of[first]]]
     out["purity"] = np.where(total > 0, best / np.where(total > 0, total, 1.0), 1.0)
     out["n_paths"] = cnt
     out["range_bin"], out["doppler_bin"] = dkr[rows], dkd[rows]

@@ -380,7 +380,8 @@ def test_good_edge_specs_are_accepted():
 # -- frozen outputs: measure_paths reproduces a recorded run --------------------------------
 # tests/data/array_reference.npz holds what measure_paths (and range_doppler_cells) returned
 # for the frames below before the array core was optimised (issue 13's speed target); a
-# faster implementation must give the same rows and draw the same random numbers.
+# faster implementation must give the same rows, bit for bit, and draw the same random
+# numbers in the same order.
 # Regenerate only on purpose: .venv/bin/python tests/data/make_array_reference.py
 
 REFERENCE = Path(__file__).parent / "data" / "array_reference.npz"
@@ -446,11 +447,6 @@ def reference_inputs(spec: ArraySpec, seed: int):
             np.r_[amp, amp[dup]])
 
 
-#: floats computed from the cells' coherent sums may move in the last bits when the sum
-#: over paths is taken in another order (a faster product); everything else is exact
-SUM_ORDER_REL = 1e-9
-
-
 @pytest.fixture(scope="module")
 def reference():
     with np.load(REFERENCE) as f:
@@ -465,17 +461,16 @@ def test_measure_paths_reproduces_the_recorded_frames(reference, i):
     got = measure_paths(spec, rng, *reference_inputs(spec, seed))
     want = reference[f"peaks_{i}"]
     assert got.dtype == PEAK_DTYPE and len(got) == len(want)
-    for name in ("path", "n_paths", "range_bin", "doppler_bin", "purity"):
+    for name in PEAK_DTYPE.names:                     # every field, bit for bit
         np.testing.assert_array_equal(got[name], want[name], err_msg=name)
-    for name in ("range", "v_d", "snr_db", "azimuth"):
-        np.testing.assert_allclose(got[name], want[name], rtol=SUM_ORDER_REL, atol=1e-12,
-                                   err_msg=name)
     # the same random numbers were drawn: the generator is where the recording left it
     assert rng.random() == reference[f"next_{i}"]
 
 
 def _digest(a: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+    """sha256 of the values (a + 0 turns -0.0 into 0.0: the sign of a zero is no value)."""
+    a = np.ascontiguousarray(a)
+    return hashlib.sha256((a + 0 if a.dtype.kind in "fc" else a).tobytes()).hexdigest()
 
 
 @pytest.mark.parametrize("i", REFERENCE_CELLS)
@@ -490,7 +485,7 @@ def test_range_doppler_cells_reproduce_the_recorded_frames(reference, i):
     np.testing.assert_array_equal(np.stack([rows, cells.index[rows]]),
                                   reference[f"cells_{i}_index"])
     for name in ("train_sum", "power", "x"):
-        np.testing.assert_allclose(getattr(cells, name), reference[f"cells_{i}_{name}"],
-                                   rtol=SUM_ORDER_REL, atol=1e-12, err_msg=name)
+        np.testing.assert_array_equal(getattr(cells, name), reference[f"cells_{i}_{name}"],
+                                      err_msg=name)
     for name in ("seen", "steer", "pair_key", "pair_path", "pair_coef"):   # bit for bit
         assert _digest(getattr(cells, name)) == str(reference[f"cells_{i}_{name}"]), name

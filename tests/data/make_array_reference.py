@@ -22,7 +22,9 @@ from radar_model.array import ArraySpec, measure_paths, range_doppler_cells  # n
 
 
 def digest(a: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+    """sha256 of the values (a + 0 turns -0.0 into 0.0), as tests/test_array.py _digest."""
+    a = np.ascontiguousarray(a)
+    return hashlib.sha256((a + 0 if a.dtype.kind in "fc" else a).tobytes()).hexdigest()
 
 
 def main() -> None:
