@@ -490,21 +490,18 @@ def _keys_about(kr, kd, dr, dd, nr: int, nd: int) -> np.ndarray:
     return _sorted_unique((rr * nd + (kd[:, None] + dd[None, :]) % nd)[good])
 
 
-def _coherent_sum(coef, steer, target, n_sig) -> np.ndarray:
+def _coherent_sum(coef, steer, target, n_sig, lobe_wraps: bool) -> np.ndarray:
     """(n_sig, M) per signal cell the sum over the (path, cell) placements of coef x steer:
     coef, target (P', L) each path's lobe coefficients and cells (row + 1 in x, 0 outside
-    the gate). A sparse (S, P') @ (P', M) product whose rows list their paths in input
-    order (the canonical CSR form, duplicates summed), so each cell adds its paths one
-    after another in input order, as the (cell, path) COO matrix it replaces did."""
+    the gate). A sparse (S, P') @ (P', M) product, column p holding path p's L placements
+    (CSC needs no sort): each cell adds its paths one after another in input order, as
+    the (cell, path) COO -> CSR matrix it replaces did (a lobe that wraps onto itself
+    in Doppler, few chirps, sums its two placements first, as COO duplicates were)."""
     P, L = target.shape
-    t = target.ravel()
-    key = t.astype(np.uint16) if n_sig < 65535 else t   # 16 bits: a radix sort
-    order = np.argsort(key, kind="stable")            # by cell, then path (row-major)
-    indptr = np.zeros(n_sig + 2, np.int64)
-    indptr[1:] = np.cumsum(np.bincount(t, minlength=n_sig + 1))
-    place = scipy.sparse.csr_matrix((coef.ravel()[order], order // L, indptr),
-                                    shape=(n_sig + 1, P))
-    place.sum_duplicates()                            # a lobe wrapped onto itself (few chirps)
+    place = scipy.sparse.csc_matrix((coef.ravel(), target.ravel(), np.arange(0, P * L + 1, L)),
+                                    shape=(n_sig + 1, P), copy=lobe_wraps)
+    if lobe_wraps:
+        place.sum_duplicates()                        # in place: on a copy of coef
     return (place @ steer)[1:]
 
 
@@ -602,9 +599,12 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     sigma2 = spec.noise_power * enbw_bins(spec.range_window, nr) * enbw_bins(
         spec.doppler_window, nd)
     target = idx[((kr0 + h) * w + kd0 % nd + h)[:, None] + pad.lobe[None, :]]
-    signal = _coherent_sum(coef.reshape(len(seen), -1), steer, target, S)
+    x = _coherent_sum(coef.reshape(len(seen), -1), steer, target, S, nd < 2 * Ld + 1)
     noise = rng.standard_normal((S, M, 2))
-    x = signal + math.sqrt(sigma2 / 2) * (noise[..., 0] + 1j * noise[..., 1])
+    # x + sqrt(sigma^2 / 2) (n0 + j n1), one real part at a time (the same roundings)
+    scale = math.sqrt(sigma2 / 2)
+    x.real += scale * noise[..., 0]
+    x.imag += scale * noise[..., 1]
     power = np.concatenate([np.sum(x.real ** 2 + x.imag ** 2, axis=1),
                             sigma2 * rng.gamma(M, 1.0, T)])
 
