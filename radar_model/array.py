@@ -272,8 +272,13 @@ def window_response(name: str, n: int, nu) -> np.ndarray:
 
     (numpy's FFT of the windowed tone divided by sum(w) gives the same; the test checks).
     """
-    a = WINDOWS[name]
-    nu = np.asarray(nu, dtype=float)
+    return _dtft(WINDOWS[name], n, np.asarray(nu, dtype=float))
+
+
+def _dtft(a: tuple[float, ...], n, nu: np.ndarray) -> np.ndarray:
+    """window_response of cosine-sum coefficients a; n the length, or a 1-D int array of
+    lengths, one per column of nu (several windows in one pass; per element the same
+    arithmetic as with that length alone)."""
     # D(nu + k) = exp(j pi nu (N-1)/N) c_k rho(nu + k), c_k = exp(j pi k (N-1)/N), rho real
     # with sin(pi (nu + k)) = (-1)^k sin(pi nu): one complex exponential per offset
     s_pi = np.sin(np.pi * nu)
@@ -292,7 +297,8 @@ def window_response(name: str, n: int, nu) -> np.ndarray:
     # one real product per part: the same roundings as the complex arithmetic, fewer passes)
     re, im = a[0] * rho(nu, 1.0), 0.0
     for k in range(1, len(a)):
-        c = np.exp(1j * np.pi * k * (n - 1) / n)
+        c = (np.exp(1j * np.pi * k * (n - 1) / n) if isinstance(n, int) else
+             np.array([np.exp(1j * np.pi * k * (m - 1) / m) for m in n.tolist()]))
         sign = float((-1) ** k)
         r1, r2 = rho(nu + k, sign), rho(nu - k, sign)
         f = sign * a[k] / 2
@@ -498,7 +504,8 @@ def _coherent_sum(coef, steer, target, n_sig, lobe_wraps: bool) -> np.ndarray:
     the (cell, path) COO -> CSR matrix it replaces did (a lobe that wraps onto itself
     in Doppler, few chirps, sums its two placements first, as COO duplicates were)."""
     P, L = target.shape
-    place = scipy.sparse.csc_matrix((coef.ravel(), target.ravel(), np.arange(0, P * L + 1, L)),
+    place = scipy.sparse.csc_matrix((coef.ravel(), target.ravel(),
+                                     np.arange(0, P * L + 1, L, dtype=target.dtype)),
                                     shape=(n_sig + 1, P), copy=lobe_wraps)
     if lobe_wraps:
         place.sum_duplicates()                        # in place: on a copy of coef
@@ -564,8 +571,13 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
     pr = kr0[:, None] + np.arange(-Lr, Lr + 1)[None, :]
     pd = kd0[:, None] + np.arange(-Ld, Ld + 1)[None, :]
-    wr = window_response(spec.range_window, nr, fr[seen][:, None] - pr)
-    wd = window_response(spec.doppler_window, nd, fd[seen][:, None] - pd)
+    if spec.range_window == spec.doppler_window:  # one pass for both axes
+        both = _dtft(WINDOWS[spec.range_window], np.r_[[nr] * (2 * Lr + 1), [nd] * (2 * Ld + 1)],
+                     np.concatenate([fr[seen][:, None] - pr, fd[seen][:, None] - pd], axis=1))
+        wr, wd = both[:, :2 * Lr + 1], both[:, 2 * Lr + 1:]
+    else:
+        wr = window_response(spec.range_window, nr, fr[seen][:, None] - pr)
+        wd = window_response(spec.doppler_window, nd, fd[seen][:, None] - pd)
     coef = a[seen][:, None, None] * wr[:, :, None] * wd[:, None, :]
     steer = _steering(spec, dep[seen], arr[seen])
 
@@ -587,7 +599,7 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     in_ring[sig] = False
     train = np.flatnonzero(in_ring)
     S, T = len(sig), len(train)
-    idx = np.zeros(pad.n_rows * w, np.int64)
+    idx = np.zeros(pad.n_rows * w, np.int32)
     idx[(sig // nd + h) * w + sig % nd + h] = np.arange(1, S + 1)
     idx[(train // nd + h) * w + train % nd + h] = np.arange(S + 1, S + T + 1)
     i2 = idx.reshape(pad.n_rows, w)
