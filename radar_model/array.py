@@ -282,13 +282,14 @@ def _dtft(a: tuple[float, ...], n, nu: np.ndarray) -> np.ndarray:
     # D(nu + k) = exp(j pi nu (N-1)/N) c_k rho(nu + k), c_k = exp(j pi k (N-1)/N), rho real
     # with sin(pi (nu + k)) = (-1)^k sin(pi nu): one complex exponential per offset
     s_pi = np.sin(np.pi * nu)
+    signed = {1.0: s_pi, -1.0: -s_pi}                 # sign * s_pi, exact
 
     def rho(x, sign):
         """sin(pi x) / sin(pi x / N) (= sign * s_pi / ...), its limit where x = 0 mod N."""
         s = np.sin(np.pi * x / n)
         small = np.abs(s) < 1e-12
         if not small.any():
-            return sign * s_pi / s
+            return signed[sign] / s
         return np.where(small, n * np.cos(np.pi * x) / np.where(small, np.cos(np.pi * x / n),
                                                                  1.0),
                         sign * s_pi / np.where(small, 1.0, s))
@@ -306,7 +307,13 @@ def _dtft(a: tuple[float, ...], n, nu: np.ndarray) -> np.ndarray:
         im = im + f * (c.imag * r1 - c.imag * r2)
     # exp(j y) = cos y + j sin y with y = pi nu (N-1) / N (numpy divides by N as x (1/N))
     y = np.pi * nu * (n - 1) * (1.0 / n)
-    return (np.cos(y) + 1j * np.sin(y)) * (re + 1j * im) / (a[0] * n)
+    phase = np.zeros(nu.shape, complex)
+    phase.real, phase.imag = np.cos(y), np.sin(y)
+    out = np.zeros(nu.shape, complex)
+    out.real, out.imag = re, im
+    phase *= out                                      # phase x out (in this order: FMA)
+    phase /= a[0] * n
+    return phase
 
 
 @functools.lru_cache(maxsize=64)
@@ -484,9 +491,16 @@ def _pad(spec: ArraySpec) -> _Pad:
                 n_ring_row=_frozen(n_ring_row))
 
 
+def _first_of_runs(k: np.ndarray) -> np.ndarray:
+    """(n,) bool: k[i] differs from k[i - 1] (True at 0)."""
+    new = np.ones(len(k), bool)
+    new[1:] = k[1:] != k[:-1]
+    return new
+
+
 def _sorted_unique(k: np.ndarray) -> np.ndarray:
     k = np.sort(k)
-    return k[np.r_[True, k[1:] != k[:-1]]]
+    return k[_first_of_runs(k)]
 
 
 def _keys_about(kr, kd, dr, dd, nr: int, nd: int) -> np.ndarray:
@@ -504,8 +518,8 @@ def _coherent_sum(coef, steer, target, n_sig, lobe_wraps: bool) -> np.ndarray:
     the (cell, path) COO -> CSR matrix it replaces did (a lobe that wraps onto itself
     in Doppler, few chirps, sums its two placements first, as COO duplicates were)."""
     P, L = target.shape
-    place = scipy.sparse.csc_matrix((coef.ravel(), target.ravel(),
-                                     np.arange(0, P * L + 1, L, dtype=target.dtype)),
+    place = scipy.sparse.csc_matrix((coef.ravel(), target.ravel().astype(np.int32),
+                                     np.arange(0, P * L + 1, L, dtype=np.int32)),
                                     shape=(n_sig + 1, P), copy=lobe_wraps)
     if lobe_wraps:
         place.sum_duplicates()                        # in place: on a copy of coef
@@ -562,8 +576,8 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     key = kr0 * nd + kd0 % nd                         # the paths' nearest cells
     perm = np.argsort(key, kind="stable")
     ks = key[perm]
-    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    cnt = np.diff(np.r_[starts, len(ks)])
+    starts = np.flatnonzero(_first_of_runs(ks))
+    cnt = np.diff(np.append(starts, len(ks)))
     cen = ks[starts]
     cen_r, cen_d = cen // nd, cen % nd
 
@@ -599,7 +613,7 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     in_ring[sig] = False
     train = np.flatnonzero(in_ring)
     S, T = len(sig), len(train)
-    idx = np.zeros(pad.n_rows * w, np.int32)
+    idx = np.zeros(pad.n_rows * w, np.int64)
     idx[(sig // nd + h) * w + sig % nd + h] = np.arange(1, S + 1)
     idx[(train // nd + h) * w + train % nd + h] = np.arange(S + 1, S + T + 1)
     i2 = idx.reshape(pad.n_rows, w)
@@ -751,19 +765,18 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     cnt = per_cell[rows]
     lo = (np.cumsum(per_cell) - per_cell)[rows]
     peak_of = np.repeat(np.arange(len(rows)), cnt)
-    pair_of = order[np.repeat(lo - np.cumsum(np.r_[0, cnt[:-1]]), cnt) + np.arange(cnt.sum())]
+    pair_of = order[np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(cnt.sum())]
     expo = np.exp(-2j * np.pi * np.outer(pk_bin, np.arange(G)) / F) * win[None, :]   # (N, G)
     qp = q_path[pair_of]
     gsteer = to_grid(f.steer[qp])                                      # (Q', G)
     val = f.coef[qp, q_i[pair_of], q_j[pair_of]] * (gsteer * expo[peak_of]).sum(axis=1)
     pw = val.real ** 2 + val.imag ** 2
     total = np.bincount(peak_of, weights=pw, minlength=len(rows))
-    starts = np.r_[0, np.cumsum(cnt)[:-1]]
-    best = np.maximum.reduceat(pw, starts) if len(pw) else np.zeros(0)
+    best = np.maximum.reduceat(pw, np.cumsum(cnt) - cnt) if len(pw) else np.zeros(0)
     # the first pair reaching each peak's best power (the lowest path row on ties)
     is_best = pw >= best[peak_of]
     first = np.flatnonzero(is_best)
-    first = first[np.r_[True, peak_of[first][1:] != peak_of[first][:-1]]]
+    first = first[_first_of_runs(peak_of[first])]
 
     out = np.zeros(len(rows), PEAK_DTYPE)
     out["range"] = (dkr[rows] + d_r[rows]) * spec.range_res_m
