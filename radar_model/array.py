@@ -371,8 +371,10 @@ def _steering(spec: ArraySpec, az_dep, az_arr) -> np.ndarray:
     # exp(j 2 pi sin(az) x) as cos + j sin of the same rounded phase (bit for bit)
     y_tx = 2 * np.pi * np.sin(az_dep)[:, None] * m[None, :]
     y_rx = 2 * np.pi * np.sin(az_arr)[:, None] * n[None, :]
-    a_tx = np.cos(y_tx) + 1j * np.sin(y_tx)
-    a_rx = np.cos(y_rx) + 1j * np.sin(y_rx)
+    a_tx = np.zeros(y_tx.shape, complex)
+    a_tx.real, a_tx.imag = np.cos(y_tx), np.sin(y_tx)
+    a_rx = np.zeros(y_rx.shape, complex)
+    a_rx.real, a_rx.imag = np.cos(y_rx), np.sin(y_rx)
     return (a_tx[:, :, None] * a_rx[:, None, :]).reshape(len(az_dep), -1)
 
 
