@@ -56,6 +56,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.optimize
@@ -411,6 +412,19 @@ def _ring_offsets(spec: ArraySpec) -> tuple[np.ndarray, np.ndarray]:
 
 
 @functools.lru_cache(maxsize=16)
+def _angle_bins(spec: ArraySpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per angle-FFT bin b: b signed, in the field of view (with one bin of margin), and
+    exp(-j 2 pi b g / F) w[g] over the virtual grid g (F, G): the truth's beamformer."""
+    G, F = spec.grid_size, spec.angle_fft_size
+    b_signed = np.fft.fftfreq(F, 1.0 / F)
+    u_bin = b_signed / (F * spec.rx_spacing_wl)                        # sin(az) of bin b
+    in_fov = np.abs(u_bin) <= math.sin(spec.azimuth_fov_rad / 2) + 1 / (F * spec.rx_spacing_wl)
+    expo = np.exp(-2j * np.pi * np.outer(np.arange(F), np.arange(G)) / F) * _angle_window(
+        spec.angle_window, G)[None, :]
+    return _frozen(b_signed), _frozen(in_fov), _frozen(expo)
+
+
+@functools.lru_cache(maxsize=16)
 def _angle_window(name: str, n: int) -> np.ndarray:
     return _frozen(scipy.signal.get_window(_SCIPY_NAME[name], n))
 
@@ -528,8 +542,7 @@ def _coherent_sum(coef, steer, target, n_sig, lobe_wraps: bool) -> np.ndarray:
     return (place @ steer)[1:]
 
 
-@dataclass(frozen=True)
-class _Frame:
+class _Frame(NamedTuple):
     """One frame's cells (range_doppler_cells publishes them as RDCells): seen, coef
     (P', R, D), steer (P', M) per path in gate; the paths grouped by nearest cell:
     perm sorts them by it (position q is path perm[q], a row of seen), group g holds
@@ -724,10 +737,9 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     beam = np.fft.fft(to_grid(f.x[f.idx[dpad] - 1]) * win[None, :], n=F, axis=1)
     bp = beam.real ** 2 + beam.imag ** 2                               # (D, F)
     bn = noise_hat * np.sum(win ** 2 / count)                          # beam noise power
-    left, right = np.roll(bp, 1, axis=1), np.roll(bp, -1, axis=1)
-    b_signed = np.fft.fftfreq(F, 1.0 / F)                              # bin b, signed
-    u_bin = b_signed / (F * spec.rx_spacing_wl)                        # sin(az) of bin b
-    in_fov = np.abs(u_bin) <= math.sin(spec.azimuth_fov_rad / 2) + 1 / (F * spec.rx_spacing_wl)
+    left = np.concatenate([bp[:, -1:], bp[:, :-1]], axis=1)           # bin b - 1 (roll)
+    right = np.concatenate([bp[:, 1:], bp[:, :1]], axis=1)            # bin b + 1
+    b_signed, in_fov, expo_bin = _angle_bins(spec)
     cand = (bp > left) & (bp >= right) & in_fov[None, :] & (
         bp > -math.log(spec.pfa) * bn[:, None])
     K = spec.max_peaks_per_cell
@@ -768,7 +780,7 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     lo = (np.cumsum(per_cell) - per_cell)[rows]
     peak_of = np.repeat(np.arange(len(rows)), cnt)
     pair_of = order[np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(cnt.sum())]
-    expo = np.exp(-2j * np.pi * np.outer(pk_bin, np.arange(G)) / F) * win[None, :]   # (N, G)
+    expo = expo_bin[pk_bin]                                            # (N, G)
     qp = q_path[pair_of]
     gsteer = to_grid(f.steer[qp])                                      # (Q', G)
     val = f.coef[qp, q_i[pair_of], q_j[pair_of]] * (gsteer * expo[peak_of]).sum(axis=1)
