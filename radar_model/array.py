@@ -601,7 +601,7 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     pr = kr0[:, None] + np.arange(-Lr, Lr + 1)[None, :]
     pd = kd0[:, None] + np.arange(-Ld, Ld + 1)[None, :]
     if spec.range_window == spec.doppler_window:  # one pass for both axes
-        both = _dtft(WINDOWS[spec.range_window], np.r_[[nr] * (2 * Lr + 1), [nd] * (2 * Ld + 1)],
+        both = _dtft(WINDOWS[spec.range_window], np.array([nr] * (2 * Lr + 1) + [nd] * (2 * Ld + 1)),
                      np.concatenate([fr[seen][:, None] - pr, fd[seen][:, None] - pd], axis=1))
         wr, wd = both[:, :2 * Lr + 1], both[:, 2 * Lr + 1:]
     else:
