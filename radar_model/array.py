@@ -35,13 +35,17 @@ training cells are ever computed; never a full data cube):
    exact false-alarm probability of a Gamma(M) cell against a Gamma(N M) training
    sum (cfar_alpha); for M = 1 it is the standard alpha = N (Pfa^(-1/N) - 1).
    The standard scaling with M > 1 channels integrated would give a far lower
-   false-alarm rate than asked (the test shows both). A detection must also be a
-   local maximum of P over its 3 x 3 neighbours (one report per target lobe).
+   false-alarm rate than asked (the test shows both). (RDCells.local_max, the
+   maximum of P over its 3 x 3, is kept for inspection; detection no longer uses it:
+   it merged two cars two range cells apart in two lanes into one report.)
 4. **Angle.** The detected cell's channels are placed on the virtual grid (spacing
    d; elements that coincide are averaged), windowed, zero-padded to
    angle_fft_size and FFT'd: bin b <-> sin(az) = b / (N_fft d). Up to K local
    maxima inside the field of view above the angle noise threshold
-   -ln(Pfa) * sigma_hat^2 * sum(w^2 / n_coinciding), strongest first.
+   -ln(Pfa) * sigma_hat^2 * sum(w^2 / n_coinciding), strongest first, each also the
+   largest beam power of its bin over the 3 x 3 range-Doppler cells about it (peak
+   grouping per beam: a point target's lobe cells share its steering and peak in
+   the same bin, so it gives one report; targets at other angles keep theirs).
 5. **Interpolation**: parabolic on log power (exact for a Gaussian lobe) through
    the peak and its two neighbours, separately in range, Doppler (on P) and
    azimuth (on the beam power); the vertex value gives snr_db.
@@ -649,7 +653,7 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     power = np.concatenate([np.sum(x.real ** 2 + x.imag ** 2, axis=1),
                             sigma2 * rng.gamma(M, 1.0, T)])
 
-    # 4. CA-CFAR and the local maximum, on the cells under test
+    # 4. CA-CFAR (and the 3 x 3 maximum of P, for RDCells), on the cells under test
     t_sum = np.concatenate([[0.0], power])[idx[ring]].sum(axis=1)
     n_tr = pad.n_ring_row[cut // nd]
     n_full = len(pad.ring)
@@ -708,7 +712,7 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     f = _frame(spec, rng, range_m, doppler_mps, az_dep, az_arr, amp)
     if f is None:
         return np.zeros(0, PEAK_DTYPE)
-    det = np.flatnonzero(f.cfar & f.local_max)
+    det = np.flatnonzero(f.cfar)
     if len(det) == 0:
         return np.zeros(0, PEAK_DTYPE)
     nd, M = spec.n_chirps, spec.n_virtual
@@ -734,13 +738,27 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     G, F = spec.grid_size, spec.angle_fft_size
     count, to_grid = _grid(spec)
     win = _angle_window(spec.angle_window, G)
-    beam = np.fft.fft(to_grid(f.x[f.idx[dpad] - 1]) * win[None, :], n=F, axis=1)
-    bp = beam.real ** 2 + beam.imag ** 2                               # (D, F)
+    # every detected cell and its 3 x 3 neighbours (signal cells: full channels; 0 = a
+    # neighbour outside the range gate), each beamformed once
+    nb = f.idx[dpad[:, None] + pad.d1[None, :]]                        # (D, 9) row + 1
+    used = np.zeros(len(f.power) + 1, np.int64)
+    used[nb.ravel()] = 1
+    used[0] = 0
+    rows_u = np.flatnonzero(used)                                      # row + 1, sorted
+    used[rows_u] = np.arange(len(rows_u))
+    ub = np.fft.fft(to_grid(f.x[rows_u - 1]) * win[None, :], n=F, axis=1)
+    ubp = ub.real ** 2 + ub.imag ** 2                                  # (U, F)
+    bp = ubp[used[f.idx[dpad]]]                                        # (D, F)
     bn = noise_hat * np.sum(win ** 2 / count)                          # beam noise power
     left = np.concatenate([bp[:, -1:], bp[:, :-1]], axis=1)           # bin b - 1 (roll)
     right = np.concatenate([bp[:, 1:], bp[:, :1]], axis=1)            # bin b + 1
     b_signed, in_fov, expo_bin = _angle_bins(spec)
-    cand = (bp > left) & (bp >= right) & in_fov[None, :] & (
+    # peak grouping per beam: a peak must also be the largest beam power of its angle bin
+    # over the 3 x 3 range-Doppler cells about it (a point target's lobe cells share its
+    # steering, so they peak in the same bin), so one target gives one report while two
+    # targets two cells apart at different angles (two lanes) both stay
+    nb_max = np.where((nb > 0)[:, :, None], ubp[used[nb]], 0.0).max(axis=1)   # (D, F)
+    cand = (bp > left) & (bp >= right) & in_fov[None, :] & (bp >= nb_max) & (
         bp > -math.log(spec.pfa) * bn[:, None])
     K = spec.max_peaks_per_cell
     score = np.where(cand, bp, -np.inf)

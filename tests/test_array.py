@@ -168,6 +168,33 @@ def test_two_targets_below_the_rayleigh_resolution_merge(layout, k):
     assert near[0]["n_paths"] == 2 and 0.5 <= near[0]["purity"] < 0.6
 
 
+def test_two_targets_two_range_cells_apart_in_two_lanes_both_stay():
+    """Peak grouping per beam: cars at 58.6 and 62.6 m (two 2 m cells apart, inside each
+    other's Hann lobes) 4 deg apart in azimuth (> the 6 x 8 array's 2.4 deg) give two
+    reports, each on its own car; the weaker one 10 dB down. A grouping over the 3 x 3
+    range-Doppler cells of the integrated power alone (one report per lobe) loses it."""
+    spec = ArraySpec(n_tx=6, n_rx=8, tx_spacing_wl=4.0, n_chirps=256)
+    r = np.array([58.6, 62.6])
+    az = np.radians([-2.0, 2.0])
+    amp = np.array([AMP / math.sqrt(10), AMP]) * path_phase(2 * r, spec.carrier_hz)
+    out = measure_paths(spec, np.random.default_rng(SEED), r, [14.9, 14.9], az, az, amp)
+    for k in (0, 1):
+        mine = out[(out["path"] == k) & (np.abs(out["azimuth"] - az[k]) < math.radians(0.5))
+                   & (np.abs(out["range"] - r[k]) < 1.0)]
+        assert len(mine) == 1, k
+
+
+def test_one_target_gives_one_report_over_its_lobe_cells():
+    """The Hann lobes light up 3 x 3 cells above CFAR at 60 dB per channel: the reports
+    all come from one of them (the angle sidelobes of so strong a target, -43 dB on
+    the Hamming window, may add a second angle peak there)."""
+    spec = ArraySpec(n_tx=6, n_rx=8, tx_spacing_wl=4.0)
+    for r, v in ((101.3, -7.2), (240.0, 20.11), (77.77, 3.3)):
+        out = _one(spec, r, v, 0.03, 0.03)
+        cells = set(zip(out["range_bin"].tolist(), out["doppler_bin"].tolist()))
+        assert len(cells) == 1, (r, v, cells)
+
+
 @pytest.mark.parametrize("layout", [(2, 4), (4, 8)])
 @pytest.mark.parametrize("k", [1.2, 1.5, 2.0])
 def test_two_targets_above_the_rayleigh_resolution_separate(layout, k):
