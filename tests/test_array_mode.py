@@ -218,3 +218,28 @@ def test_bad_array_specs_are_one_line_naming_the_field(table, match):
     with pytest.raises(ValueError, match=match) as e:
         RadarSpec.from_dict(table)
     assert "\n" not in str(e.value) and str(e.value).startswith("[radar] ")
+
+
+def test_the_array_modes_figures_are_the_asn850_sheets():
+    """Every figure array mode takes by default is the shipped datasheet's (the sheet
+    says where each comes from); the carrier is the one exception: RadarSpec keeps 77
+    GHz for both modes, the sheet assumes the 76-77 GHz band's centre 76.5 GHz (a 0.65 %
+    longer wavelength: phases differ, no resolution or power figure does)."""
+    from radar_model.datasheet import load_datasheet
+    ds = load_datasheet("asn850")
+    a, lay = ARRAY.array_spec(), ARRAY.array
+    assert (lay.n_tx, lay.n_rx, lay.rx_spacing_wl, lay.tx_spacing_wl, lay.n_chirps) == (
+        ds.n_tx, ds.n_rx, ds.rx_spacing_wl, ds.tx_spacing_wl, ds.n_chirps)
+    assert a.range_res_m == pytest.approx(ds.range_res_m, rel=1e-12)
+    assert ARRAY.doppler_res_mps == ds.doppler_res_mps
+    assert ARRAY.pfa == ds.pfa and ARRAY.max_points == ds.max_targets
+    assert ARRAY.frame_rate_hz == ds.frame_rate_hz
+    assert ARRAY.azimuth_fov_rad == pytest.approx(math.radians(ds.azimuth_fov_deg), rel=1e-12)
+    for mine, theirs in ((ARRAY.tx_az_bw_rad, ds.tx_az_bw_deg), (ARRAY.tx_el_bw_rad,
+                         ds.tx_el_bw_deg), (ARRAY.rx_az_bw_rad, ds.rx_az_bw_deg),
+                         (ARRAY.rx_el_bw_rad, ds.rx_el_bw_deg),
+                         (ARRAY.tilt_rad, ds.mount_tilt_deg)):
+        assert mine == pytest.approx(math.radians(theirs), rel=1e-12)
+    assert ARRAY.polarization == ds.polarization
+    assert a.grid_size * a.rx_spacing_wl == pytest.approx(ds.aperture_wl, rel=1e-12)
+    assert ds.carrier_hz == 76.5e9 and ARRAY.carrier_hz == 77e9
