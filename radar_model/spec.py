@@ -123,7 +123,7 @@ class RadarSpec:
     roughness_loss_db: float = 10.0       # facet, its neighbours in the branch scatter too,
     #                                       down by loss + a Gaussian lobe of this width; 0 off
     orders: tuple[int, ...] = (1, 2, 3)
-    # -- measurement "array" (issue 13; radar_model/array.py, radar_model/coherent.py) ----
+    # -- measurement "array" (issue 13; radar_model/array.py, radar.measure_array) ------
     measurement: str = "points"           # MEASUREMENTS
     array: ArrayLayout = ArrayLayout()    # [radar.array]
     # antenna patterns (radar_model/antenna.py: Gaussian main lobes fitted to the 3 dB
@@ -181,20 +181,6 @@ class RadarSpec:
         if self.road_lobing and self.road_bounces:
             raise ValueError("RadarSpec.road_lobing and road_bounces both model the road's "
                              "reflection: set at most one of them true")
-        if array_mode:
-            self.array_spec()            # a layout that cannot work fails here, named
-            # the chirp train (n_chirps per TX; TDM: the TX share it) must fit in a frame
-            train_s = self.array.n_chirps * self.array_spec().chirp_period_s
-            if train_s > 1 / self.frame_rate_hz:
-                raise ValueError(
-                    f"RadarSpec.doppler_res_mps = {self.doppler_res_mps!r} needs a "
-                    f"{train_s * 1e3:.4g} ms chirp train (lambda / (2 doppler_res)), longer "
-                    f"than a frame (1 / frame_rate_hz = {1e3 / self.frame_rate_hz:.4g} ms); "
-                    f"allowed: doppler_res_mps >= "
-                    f"{self.wavelength_m * self.frame_rate_hz / 2:.4g}")
-        if self.snr_ref_db is None:
-            object.__setattr__(self, "snr_ref_db", POINTS_SNR_REF_DB if not array_mode
-                               else array_reference_snr_db(self))
         if not (isinstance(self.frame_rate_hz, (int, float)) and not isinstance(
                 self.frame_rate_hz, bool) and 0 < self.frame_rate_hz <= MAX_FRAME_RATE_HZ):
             raise ValueError(f"RadarSpec.frame_rate_hz must be in (0, {MAX_FRAME_RATE_HZ:g}] Hz "
@@ -204,8 +190,12 @@ class RadarSpec:
             raise ValueError(f"RadarSpec.clutter_per_frame must be in [0, "
                              f"{MAX_CLUTTER_PER_FRAME:g}] (README \"Bounds\"), got "
                              f"{self.clutter_per_frame!r}")
+        if self.snr_ref_db is None and not array_mode:
+            object.__setattr__(self, "snr_ref_db", POINTS_SNR_REF_DB)
         for name in ("snr_ref_db", "carrier_hz", "pfa"):
             v = getattr(self, name)
+            if v is None and name == "snr_ref_db":
+                continue                 # array mode: resolved below, after the checks
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise ValueError(f"RadarSpec.{name} must be a finite number, got {v!r}")
         for name in ("carrier_hz", "range_ref_m", "rcs_ref_m2", "range_res_m",
@@ -239,6 +229,26 @@ class RadarSpec:
         if not set(self.orders) <= {1, 2, 3} or not self.orders:
             raise ValueError(f"RadarSpec.orders must be a non-empty subset of (1, 2, 3), got "
                              f"{self.orders!r}")
+        # -- measurement "array": after every field above is known to be sane ----------
+        lay = self.array
+        if array_mode and isinstance(lay.n_tx, int) and isinstance(lay.n_rx, int) and (
+                lay.n_tx >= 1 and lay.n_rx >= 1 and lay.n_tx * lay.n_rx < 2):
+            raise ValueError(f"RadarSpec.array.n_tx x n_rx must be >= 2 virtual channels (one "
+                             f"channel has a flat angle spectrum: no azimuth, no peak), got "
+                             f"{lay.n_tx} x {lay.n_rx}")
+        if array_mode:
+            self.array_spec()            # a layout that cannot work fails here, named
+            # the chirp train (n_chirps per TX; TDM: the TX share it) must fit in a frame
+            train_s = self.array.n_chirps * self.array_spec().chirp_period_s
+            if train_s > 1 / self.frame_rate_hz:
+                raise ValueError(
+                    f"RadarSpec.doppler_res_mps = {self.doppler_res_mps!r} needs a "
+                    f"{train_s * 1e3:.4g} ms chirp train (lambda / (2 doppler_res)), longer "
+                    f"than a frame (1 / frame_rate_hz = {1e3 / self.frame_rate_hz:.4g} ms); "
+                    f"allowed: doppler_res_mps >= "
+                    f"{self.wavelength_m * self.frame_rate_hz / 2:.4g}")
+        if self.snr_ref_db is None:
+            object.__setattr__(self, "snr_ref_db", array_reference_snr_db(self))
 
     def array_spec(self):
         """The radar_model.array.ArraySpec of measurement "array": the [radar.array]
@@ -301,32 +311,46 @@ def _array_spec(spec: RadarSpec):
         raise ValueError(f"RadarSpec.array.{msg.removeprefix('ArraySpec.')}") from None
 
 
-@functools.lru_cache(maxsize=64)
 def array_reference_snr_db(spec: RadarSpec) -> float:
-    """snr_ref_db of measurement "array" when none is given: the SNR (rcs_ref at
-    range_ref, beamformed with rectangular windows) at which ``spec``'s own chain - its
-    M = n_tx n_rx channels integrated non-coherently, its CA-CFAR ring, its windows'
-    noise bandwidth, its pfa - detects the ASN850 sheet's car (max_range_rcs_m2 at
-    max_range_m, CALIBRATION_TARGET_HEIGHT_M up, through the antenna pattern when it
-    is on) with the sheet's pd_at_max_range (datasheet.required_array_snr: the exact
-    Pd of a Swerling I target at a cell centre). Free space: the road's lobing is not
-    in the calibration (it fades and lifts a far car by +-6 dB about it)."""
-    from .array import enbw_bins
-    from .datasheet import _referred_db, load_datasheet, required_array_snr
+    """snr_ref_db of measurement "array" when none is given: the radar's hardware
+    sensitivity, fixed by the ASN850 sheet and scaled by the radar equation to this
+    spec's hardware, never by its mount:
+
+        SNR_ref = S_sheet + 10 log(M / M_sheet) + 10 log(D_tx / D_tx,sheet)
+                  + 10 log(D_rx / D_rx,sheet)
+
+    S_sheet (sheet_array_snr_db) is the SNR (rcs_ref at range_ref, beamformed with
+    rectangular windows) at which the sheet's own radar - its 6 x 8 channels, beams,
+    tilt, the default CA-CFAR ring and Hann windows - detects the sheet's car with
+    its Pd at its max range (datasheet.reference_snr_db(chain="array"): the exact Pd
+    of a Swerling I target through NCI and CA-CFAR). M = n_tx n_rx: the beamformed
+    SNR grows with the channels (TDM: each TX its own chirps, each RX integrating
+    them); D = 41253 / (bw_az bw_el) the Kraus directivity of the TX and RX elements
+    (a narrower beam has more gain on boresight). The tilt, the pattern switch, the
+    windows, CFAR and Pfa are not in it: they act through the chain itself, so a
+    what-if on them shows their effect (found in review: a per-spec calibration made
+    a 6 deg tilt raise the sensitivity by exactly the far car's pattern loss)."""
+    from .datasheet import load_datasheet
 
     ds = load_datasheet("asn850")
-    a = spec.array_spec()
-    g = 0.0
-    if spec.antenna_pattern:
-        from .antenna import Beam
-        el = math.atan2(CALIBRATION_TARGET_HEIGHT_M - ds.mount_height_m, ds.max_range_m)
-        g = float(Beam(spec.tx_az_bw_rad, spec.tx_el_bw_rad, spec.tilt_rad).gain_db(0.0, el)
-                  + Beam(spec.rx_az_bw_rad, spec.rx_el_bw_rad, spec.tilt_rad).gain_db(0.0, el))
-    ring = (2 * (a.cfar_guard + a.cfar_train) + 1) ** 2 - (2 * a.cfar_guard + 1) ** 2
-    enbw = enbw_bins(a.range_window, a.n_range_bins) * enbw_bins(a.doppler_window, a.n_chirps)
-    snr = required_array_snr(ds.pd_at_max_range, a.n_virtual, ring, spec.pfa, enbw)
-    return _referred_db(10 * math.log10(snr), ds.max_range_m, ds.max_range_rcs_m2,
-                        spec.range_ref_m, spec.rcs_ref_m2, g)
+    lay = spec.array
+    d_tx = math.radians(ds.tx_az_bw_deg) * math.radians(ds.tx_el_bw_deg) / (
+        spec.tx_az_bw_rad * spec.tx_el_bw_rad)
+    d_rx = math.radians(ds.rx_az_bw_deg) * math.radians(ds.rx_el_bw_deg) / (
+        spec.rx_az_bw_rad * spec.rx_el_bw_rad)
+    return (sheet_array_snr_db(spec.range_ref_m, spec.rcs_ref_m2)
+            + 10 * math.log10(lay.n_tx * lay.n_rx / ds.n_virtual)
+            + 10 * math.log10(d_tx) + 10 * math.log10(d_rx))
+
+
+@functools.lru_cache(maxsize=8)
+def sheet_array_snr_db(range_ref_m: float = 100.0, rcs_ref_m2: float = 1.0) -> float:
+    """The ASN850 sheet's reference SNR for array mode (array_reference_snr_db): 41.64
+    dB for 1 m^2 at 100 m (its car 0.75 m up, CALIBRATION_TARGET_HEIGHT_M)."""
+    from .datasheet import load_datasheet
+
+    return load_datasheet("asn850").reference_snr_db(
+        range_ref_m, rcs_ref_m2, target_height_m=CALIBRATION_TARGET_HEIGHT_M, chain="array")
 
 
 #: Height of the calibration car's return, m: assumed, a passenger car's bumper-to-bonnet

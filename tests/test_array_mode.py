@@ -188,9 +188,18 @@ def test_the_spec_resolves_the_array_modes_defaults():
     want = load_datasheet("asn850").reference_snr_db(chain="array", target_height_m=0.75)
     assert ARRAY.snr_ref_db == pytest.approx(want, abs=1e-9)
     assert ARRAY.snr_ref_db == pytest.approx(41.64, abs=0.01)
-    # fewer channels integrate less: a 3 x 4 radar needs less reference SNR for the same
-    # Pd (its non-coherent loss is smaller), not more
-    assert RadarSpec(measurement="array", array={"n_tx": 3, "n_rx": 4}).snr_ref_db < want
+    # the hardware's sensitivity by the radar equation: a 3 x 4 radar has a quarter of
+    # the channels (-6.02 dB), a beam half as wide in elevation doubles its gain per leg
+    small = RadarSpec(measurement="array", array={"n_tx": 3, "n_rx": 4})
+    assert small.snr_ref_db == pytest.approx(want + 10 * math.log10(12 / 48), abs=1e-9)
+    narrow = RadarSpec(measurement="array", tx_el_bw_rad=math.radians(5.0),
+                       rx_el_bw_rad=math.radians(5.0))
+    assert narrow.snr_ref_db == pytest.approx(want + 2 * 10 * math.log10(2.0), abs=1e-9)
+    # the mount is not the hardware: tilt and pattern switch leave it alone
+    assert RadarSpec(measurement="array", tilt_rad=0.1).snr_ref_db == pytest.approx(
+        want, abs=1e-12)
+    assert RadarSpec(measurement="array", antenna_pattern=False).snr_ref_db == pytest.approx(
+        want, abs=1e-12)
     # round trip through TOML keeps everything, the [radar.array] table included
     assert RadarSpec.from_toml(ARRAY.to_toml()) == ARRAY
 
