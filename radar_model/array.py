@@ -23,9 +23,16 @@ training cells are ever computed; never a full data cube):
    channel per cell with rectangular windows (|amp|^2 / noise_power = the per-channel
    SNR after range-Doppler integration); a window raises the per-cell noise by its
    equivalent noise bandwidth ENBW = N sum(w^2) / (sum w)^2 (bins), since the signal
-   is normalised to its peak. Cells with a signal get CN(0, sigma^2) per channel; a
-   training cell without one needs only its non-coherent power, sigma^2 Gamma(M, 1)
-   (exactly the sum of M such |noise|^2), drawn on demand. Noise is independent
+   is normalised to its peak. Cells with a signal get n ~ CN(0, sigma^2 I) over their
+   M channels, drawn by projection (exact in distribution): with s the cell's coherent
+   sum and s_hat = s / |s|, n = n1 s_hat + n_perp, n1 ~ CN(0, sigma^2) and n_perp
+   independent of it, |n_perp|^2 ~ sigma^2 Gamma(M - 1) independent of its direction
+   (uniform on the complement of s_hat), so the non-coherent power is
+   |s + n|^2 = ||s| + n1|^2 + sigma^2 Gamma(M - 1): one complex normal and one gamma
+   per cell; only the beamformed cells (detected cells and their 3 x 3) get their
+   full channels, with that same Gamma and a fresh direction. A training cell
+   without a signal needs only its power, sigma^2 Gamma(M, 1) (exactly the sum of M
+   such |noise|^2), drawn on demand. Noise is independent
    from cell to cell (the windows' small inter-bin correlation is neglected).
 3. **CA-CFAR** on the non-coherently integrated map P = sum_v |x_v|^2: a cell under
    test (within +-1 bin of a path's nearest bin) is detected when
@@ -453,7 +460,8 @@ class RDCells:
     the (path, cell) placements (path a row of ``seen``, coef the complex amplitude
     times both window responses); index (n_range_bins * n_chirps,) row of each
     computed cell in ``power`` (-1 not computed; signal cells first, rows < len(x));
-    x (S, M) complex channels of the signal cells; power (S + T,) non-coherent power
+    x (S, M) complex channels of the signal cells (array._channels, drawn after the
+    training powers; measure_paths draws only the beamformed ones); power (S + T,) non-coherent power
     sum_v |x_v|^2 (training-only cells drawn as sigma^2 Gamma(M)); cut (C,) keys of the
     cells under test; train_sum, n_train (C,) their CFAR ring; cfar (C,) bool above
     alpha x training mean; local_max (C,) bool the maximum of its 3 x 3.
@@ -551,8 +559,11 @@ class _Frame(NamedTuple):
     (P', R, D), steer (P', M) per path in gate; the paths grouped by nearest cell:
     perm sorts them by it (position q is path perm[q], a row of seen), group g holds
     positions starts[g] ... + cnt[g], nearest cell cen[g] (key); sig, train (keys) the
-    signal and training-only cells; idx the padded lookup (row + 1 in power); x, power,
-    cut (+ cut_pad, padded), t_sum, n_tr, cfar, local_max as RDCells."""
+    signal and training-only cells; idx the padded lookup (row + 1 in power); s (S, M)
+    the signal cells' coherent sums, s_norm |s|, along |s| + n1 (complex: s plus its
+    noise along s / |s|), perp_power the power of the noise orthogonal to s (_channels
+    builds the channels from them); power, cut (+ cut_pad, padded), t_sum, n_tr, cfar,
+    local_max as RDCells."""
 
     seen: np.ndarray
     perm: np.ndarray
@@ -564,7 +575,10 @@ class _Frame(NamedTuple):
     sig: np.ndarray
     train: np.ndarray
     idx: np.ndarray
-    x: np.ndarray
+    s: np.ndarray
+    s_norm: np.ndarray
+    along: np.ndarray
+    perp_power: np.ndarray
     power: np.ndarray
     cut: np.ndarray
     cut_pad: np.ndarray
@@ -644,13 +658,17 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     sigma2 = spec.noise_power * enbw_bins(spec.range_window, nr) * enbw_bins(
         spec.doppler_window, nd)
     target = idx[((kr0 + h) * w + kd0 % nd + h)[:, None] + pad.lobe[None, :]]
-    x = _coherent_sum(coef.reshape(len(seen), -1), steer, target, S, nd < 2 * Ld + 1)
-    noise = rng.standard_normal((S, M, 2))
-    # x + sqrt(sigma^2 / 2) (n0 + j n1), one real part at a time (the same roundings)
+    s = _coherent_sum(coef.reshape(len(seen), -1), steer, target, S, nd < 2 * Ld + 1)
+    # the noise by projection (module docstring, 2.): per signal cell the noise n1 along
+    # s / |s| and the power of the rest, sigma^2 Gamma(M - 1); the channels themselves
+    # only for the cells that are beamformed (_channels)
+    s_norm = np.sqrt(np.sum(s.real ** 2 + s.imag ** 2, axis=1))
+    z = rng.standard_normal((S, 2))
     scale = math.sqrt(sigma2 / 2)
-    x.real += scale * noise[..., 0]
-    x.imag += scale * noise[..., 1]
-    power = np.concatenate([np.sum(x.real ** 2 + x.imag ** 2, axis=1),
+    n1 = scale * z[:, 0] + 1j * (scale * z[:, 1])
+    g_perp = rng.gamma(M - 1, 1.0, S) if M > 1 else np.zeros(S)
+    along = s_norm + n1
+    power = np.concatenate([along.real ** 2 + along.imag ** 2 + sigma2 * g_perp,
                             sigma2 * rng.gamma(M, 1.0, T)])
 
     # 4. CA-CFAR (and the 3 x 3 maximum of P, for RDCells), on the cells under test
@@ -664,9 +682,34 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     p_cut = power[idx[cut_pad] - 1]
     nb_p = np.concatenate([[-np.inf], power])[idx[cut_pad[:, None] + pad.d1[None, :]]]
     return _Frame(seen=seen, perm=perm, coef=coef, steer=steer, starts=starts, cnt=cnt,
-                  cen=cen, sig=sig, train=train, idx=idx, x=x, power=power, cut=cut,
+                  cen=cen, sig=sig, train=train, idx=idx, s=s, s_norm=s_norm, along=along,
+                  perp_power=sigma2 * g_perp, power=power, cut=cut,
                   cut_pad=cut_pad, t_sum=t_sum, n_tr=n_tr,
                   cfar=p_cut > alpha * t_sum / n_tr, local_max=p_cut >= nb_p.max(axis=1))
+
+
+def _channels(f: _Frame, rng, rows: np.ndarray) -> np.ndarray:
+    """(len(rows), M) the channels x = s + n of signal cells ``rows``, consistent with
+    their power: x = s_hat (|s| + n1) + sqrt(perp_power) u, s_hat = s / |s| (the first
+    unit vector where s = 0), u uniform on the unit sphere of the complement of s_hat
+    (a fresh CN(0, I) vector w projected, w - s_hat (s_hat^H w), and normalised), so
+    |x|^2 = |along|^2 + perp_power = power. Draws (len(rows), M, 2) normals (none for
+    M = 1). Exact in distribution: n = n1 s_hat + n_perp with n1 ~ CN(0, sigma^2)
+    and n_perp independent, its norm^2 ~ sigma^2 Gamma(M - 1) independent of its
+    direction, uniform on the complement."""
+    s, s_norm = f.s[rows], f.s_norm[rows]
+    M = s.shape[1]
+    zero = s_norm == 0
+    s_hat = s / np.where(zero, 1.0, s_norm)[:, None]
+    s_hat[zero, 0] = 1.0
+    x = s_hat * f.along[rows][:, None]
+    if M == 1:
+        return x
+    w = rng.standard_normal((len(rows), M, 2)).view(complex)[..., 0]
+    w -= s_hat * np.sum(s_hat.conj() * w, axis=1)[:, None]
+    w *= (np.sqrt(f.perp_power[rows]) / np.sqrt(np.sum(w.real ** 2 + w.imag ** 2, axis=1)))[:, None]
+    x += w
+    return x
 
 
 def range_doppler_cells(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mps,
@@ -691,7 +734,8 @@ def range_doppler_cells(spec: ArraySpec, rng: np.random.Generator, range_m, dopp
     index[f.sig] = np.arange(len(f.sig))
     index[f.train] = len(f.sig) + np.arange(len(f.train))
     return RDCells(seen=f.seen, steer=f.steer, pair_key=(cr * nd + cd)[ok],
-                   pair_path=pp[ok], pair_coef=coef[ok], index=index, x=f.x, power=f.power,
+                   pair_path=pp[ok], pair_coef=coef[ok], index=index,
+                   x=_channels(f, rng, np.arange(len(f.sig))), power=f.power,
                    cut=f.cut, train_sum=f.t_sum, n_train=f.n_tr, cfar=f.cfar,
                    local_max=f.local_max)
 
@@ -705,8 +749,10 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     of departure and arrival at the radar, rad CCW from boresight; amp (P,) complex
     amplitude per channel (sqrt of the per-channel SNR x noise_power, with the carrier
     phase path_phase and any fluctuation already in). Paths outside [0, max_range_m]
-    are not seen. Draws from ``rng``: the signal cells' channel noise, then the
-    training cells' powers. Inputs are not changed. Rows ordered by cell (range bin,
+    are not seen. Draws from ``rng``: the signal cells' noise along their signal, their
+    orthogonal noise powers, the training cells' powers, then the directions of the
+    orthogonal noise of the beamformed cells (module docstring, 2.). Inputs are not
+    changed. Rows ordered by cell (range bin,
     then Doppler bin), then by decreasing beam power.
     """
     f = _frame(spec, rng, range_m, doppler_mps, az_dep, az_arr, amp)
@@ -746,7 +792,7 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     used[0] = 0
     rows_u = np.flatnonzero(used)                                      # row + 1, sorted
     used[rows_u] = np.arange(len(rows_u))
-    ub = np.fft.fft(to_grid(f.x[rows_u - 1]) * win[None, :], n=F, axis=1)
+    ub = np.fft.fft(to_grid(_channels(f, rng, rows_u - 1)) * win[None, :], n=F, axis=1)
     ubp = ub.real ** 2 + ub.imag ** 2                                  # (U, F)
     bp = ubp[used[f.idx[dpad]]]                                        # (D, F)
     bn = noise_hat * np.sum(win ** 2 / count)                          # beam noise power

@@ -317,6 +317,138 @@ def test_noise_only_cells_raise_false_alarms_at_the_configured_pfa(layout):
     assert abs(alarms - n * pfa) <= 4 * sd
 
 
+# -- the noise by projection: exact in distribution -------------------------------------------
+# The signal cells' noise is drawn along the cell's coherent signal s (one CN(0, sigma^2))
+# plus an orthogonal part (power sigma^2 Gamma(M - 1), direction uniform on the complement),
+# array.py docstring 2. The tests below compare what the chain gives with the direct
+# definition: n ~ CN(0, sigma^2 I) over M channels, added to s.
+
+#: 6 x 8 (M = 48, a filled 48-element ULA) and 2 x 2 (M = 4): few and many channels
+PROJECTION_LAYOUTS = [(6, 8), (2, 2)]
+#: the target's angle: sin(az) = 2 / (F d), exactly angle bin 2 of the 64-point FFT
+BIN = 2
+
+
+def _lattice_cells(spec, amp, seed, frames):
+    """range_doppler_cells of ``frames`` frames of a lattice of equal paths on range and
+    Doppler bin centres 3 bins apart (the Hann lobe is exactly 0 two bins off, so each
+    path's own cell holds s = amp a(az) and nothing else), at angle bin BIN. Per path's
+    cell: (power, x, the CFAR threshold alpha / N x training sum, cfar)."""
+    kr, kd = np.meshgrid(10 + 3 * np.arange(27), 3 * np.arange(85), indexing="ij")
+    r = kr.ravel() * spec.range_res_m
+    v = kd.ravel() * spec.doppler_res_mps
+    az = np.full(len(r), math.asin(BIN / (spec.angle_fft_size * spec.rx_spacing_wl)))
+    a = np.full(len(r), amp, complex)
+    keys = kr.ravel() * spec.n_chirps + kd.ravel()
+    rng = np.random.default_rng(seed)
+    out = [[], [], [], []]
+    for _ in range(frames):
+        cells = range_doppler_cells(spec, rng, r, v, az, az, a)
+        row = cells.index[keys]
+        c = np.searchsorted(cells.cut, keys)
+        alpha = np.array([cfar_alpha(int(n), spec.n_virtual, spec.pfa)
+                          for n in cells.n_train[c]])
+        for lst, val in zip(out, (cells.power[row], cells.x[row],
+                                  alpha * cells.train_sum[c] / cells.n_train[c], cells.cfar[c])):
+            lst.append(val)
+    return [np.concatenate(v) for v in out]
+
+
+def _sigma2(spec):
+    return spec.noise_power * 1.5 * 1.5                 # periodic Hann x Hann: ENBW 1.5 each
+
+
+def _signal(spec, amp):
+    """The cell's coherent signal s (M,): amp times the steering at angle bin BIN (the
+    channel m n_rx + n sits at grid element m n_rx + n of the filled ULA)."""
+    g = np.arange(spec.n_virtual)
+    return amp * np.exp(2j * np.pi * g * BIN / spec.angle_fft_size)
+
+
+@pytest.mark.parametrize("layout", PROJECTION_LAYOUTS)
+def test_noncoherent_power_of_a_signal_cell_is_the_noncentral_chi2_of_the_direct_sum(layout):
+    """P = |s + n|^2, n ~ CN(0, sigma^2 I_M): 2 P / sigma^2 is noncentral chi^2 with 2M
+    degrees of freedom and noncentrality 2 |s|^2 / sigma^2 (scipy.stats.ncx2, an
+    independent law). 6885 cells (3 frames of 2295), per-channel SNR 0 dB: KS p-value
+    > 1e-3 (fixed seed), and the mean and variance (M sigma^2 + |s|^2, M sigma^4 +
+    2 sigma^2 |s|^2) within 4 standard errors; the same test on the direct sum drawn
+    here passes too (the reference is right)."""
+    spec = ArraySpec(n_tx=layout[0], n_rx=layout[1])
+    M, s2 = spec.n_virtual, _sigma2(spec)
+    amp = math.sqrt(s2)                                   # |amp|^2 = sigma^2: 0 dB per channel
+    power, _, _, _ = _lattice_cells(spec, amp, SEED, 3)
+    lam = 2 * M * amp ** 2 / s2
+    law = scipy.stats.ncx2(2 * M, lam)
+    n = len(power)
+    rng = np.random.default_rng(SEED + 1)
+    s = _signal(spec, amp)
+    noise = math.sqrt(s2 / 2) * (rng.standard_normal((n, M)) + 1j * rng.standard_normal((n, M)))
+    direct = np.sum(np.abs(s[None, :] + noise) ** 2, axis=1)
+    mean, var = M * s2 + M * amp ** 2, M * s2 ** 2 + 2 * s2 * M * amp ** 2
+    for p in (power, direct):
+        assert scipy.stats.kstest(2 * p / s2, law.cdf).pvalue > 1e-3
+        assert p.mean() == pytest.approx(mean, abs=4 * math.sqrt(var / n))
+        # var of the sample variance ~ (mu4 - var^2) / n; mu4 <= 3 var^2 + 6 ... : 4 x sqrt(2 / n)
+        assert p.var() == pytest.approx(var, rel=4 * math.sqrt(2 * 3 / n))
+
+
+@pytest.mark.parametrize("layout", PROJECTION_LAYOUTS)
+def test_channels_of_a_signal_cell_are_the_signal_plus_white_noise(layout):
+    """The channels x the beamformer sees: |x|^2 is the cell's power P (the projection's
+    Gamma is the one of P), n = x - s has mean 0 and covariance sigma^2 I (each entry
+    within 4 standard errors, sigma^2 / sqrt(n)), and the beam power at the target's
+    angle bin (Hamming over the grid, 64-point FFT, numpy here) has the law of
+    |w^H s + CN(0, sigma^2 |w|^2)|^2: 2 B / (sigma^2 |w|^2) ~ ncx2(2, 2 |w^H s|^2 /
+    (sigma^2 |w|^2)), KS p-value > 1e-3; off target (bin BIN + F / 2) it is noise only."""
+    spec = ArraySpec(n_tx=layout[0], n_rx=layout[1])
+    M, s2 = spec.n_virtual, _sigma2(spec)
+    amp = math.sqrt(s2)
+    power, x, _, _ = _lattice_cells(spec, amp, SEED + 2, 3)
+    s = _signal(spec, amp)
+    np.testing.assert_allclose(np.sum(np.abs(x) ** 2, axis=1), power, rtol=1e-12, atol=0)
+    n = x - s[None, :]
+    k = len(n)
+    assert np.abs(n.mean(axis=0)).max() <= 4 * math.sqrt(s2 / k)
+    cov = n.T @ n.conj() / k                            # E[n n^H]^T
+    assert np.abs(cov - s2 * np.eye(M)).max() <= 4 * s2 / math.sqrt(k)
+    win = scipy.signal.get_window("hamming", M)
+    beam = np.fft.fft(x * win[None, :], n=spec.angle_fft_size, axis=1)
+    w2 = np.sum(win ** 2)
+    for b, peak in ((BIN, amp * np.sum(win)), (BIN + spec.angle_fft_size // 2, 0.0)):
+        bp = np.abs(beam[:, b]) ** 2
+        law = scipy.stats.ncx2(2, 2 * abs(peak) ** 2 / (s2 * w2)) if peak else scipy.stats.chi2(2)
+        assert scipy.stats.kstest(2 * bp / (s2 * w2), law.cdf).pvalue > 1e-3
+
+
+def test_beam_power_of_detected_cells_matches_the_direct_sum():
+    """Conditioned on detection (P above the cell's own CFAR threshold; per-channel SNR
+    set near the threshold, so about half the cells are detected and the conditioning
+    matters): the beam power at the target's bin of the detected cells of the chain
+    against the same cells with the direct channels s + CN(0, sigma^2 I) (detected
+    when |s + n|^2 exceeds the same threshold): two-sample KS p-value > 1e-3 and the
+    detected fractions within 4 binomial standard errors. 6 x 8, 6885 cells."""
+    spec = ArraySpec(n_tx=6, n_rx=8)
+    M, s2 = spec.n_virtual, _sigma2(spec)
+    amp = math.sqrt(s2 * 2.0)                         # 3 dB per channel: about half detected
+    power, x, thr, cfar = _lattice_cells(spec, amp, SEED + 3, 3)
+    np.testing.assert_array_equal(cfar, power > thr)
+    s = _signal(spec, amp)
+    rng = np.random.default_rng(SEED + 4)
+    k = len(power)
+    xd = s[None, :] + math.sqrt(s2 / 2) * (rng.standard_normal((k, M))
+                                           + 1j * rng.standard_normal((k, M)))
+    det_d = np.sum(np.abs(xd) ** 2, axis=1) > thr
+    p1, p2 = cfar.mean(), det_d.mean()
+    assert 0.2 < p1 < 0.8
+    assert abs(p1 - p2) <= 4 * math.sqrt(p2 * (1 - p2) * 2 / k)
+    win = scipy.signal.get_window("hamming", M)
+
+    def beam(v):
+        return np.abs(np.fft.fft(v * win[None, :], n=spec.angle_fft_size, axis=1)[:, BIN]) ** 2
+
+    assert scipy.stats.ks_2samp(beam(x[cfar]), beam(xd[det_d])).pvalue > 1e-3
+
+
 # -- the inputs -----------------------------------------------------------------------------
 
 def test_measure_paths_does_not_change_its_inputs():
