@@ -328,6 +328,75 @@ def _dtft(a: tuple[float, ...], n, nu: np.ndarray) -> np.ndarray:
     return phase
 
 
+def lobe_response(name: str, n: int, delta, lobe: int) -> np.ndarray:
+    """(P, 2 lobe + 1) window_response(name, n, delta[:, None] - i), i = -lobe .. lobe:
+    a tone at fractional offset delta (|delta| <= 1/2) from its nearest bin, seen in
+    the bins about it; _lobes does the work."""
+    return _lobes(name, (n,), np.asarray(delta, dtype=float)[None, :], lobe)[0]
+
+
+@functools.lru_cache(maxsize=64)
+def _lobe_table(name: str, n: int, lobe: int):
+    """lobe_response's constants for length n: m = -(lobe + K) .. lobe + K (K + 1 cosine
+    terms), cos and sin(pi m / N) (exactly +-1, 0 where m = 0 mod N), (-1)^m, and the
+    complex (2 (lobe + K) + 1, 2 lobe + 1) matrix C with out_i = e0 sum_m R_m C[m, i]."""
+    a = WINDOWS[name]
+    K = len(a) - 1
+    mmax = lobe + K
+    m = np.arange(-mmax, mmax + 1)
+    whole = m % n == 0
+    sm = np.where(whole, 0.0, np.sin(np.pi * m / n))
+    cm = np.where(whole, np.where((m // n) % 2 == 0, 1.0, -1.0), np.cos(np.pi * m / n))
+    par = np.where(m % 2 == 0, 1.0, -1.0)
+    i = np.arange(-lobe, lobe + 1)
+    col = np.arange(2 * lobe + 1)
+    C = np.zeros((2 * mmax + 1, 2 * lobe + 1), complex)
+    C[mmax - i, col] += a[0]
+    for k in range(1, K + 1):
+        c = np.exp(1j * np.pi * k * (n - 1) / n)
+        f = (-1) ** k * a[k] / 2
+        C[mmax + k - i, col] += f * c
+        C[mmax - k - i, col] += f * np.conj(c)
+    C *= (np.exp(-1j * np.pi * i * ((n - 1) / n)) / (a[0] * n))[None, :]
+    return tuple(_frozen(v) for v in (m, cm, sm, par, np.ascontiguousarray(C.real),
+                                      np.ascontiguousarray(C.imag)))
+
+
+def _lobes(name: str, ns: tuple[int, ...], delta: np.ndarray, lobe: int) -> np.ndarray:
+    """(B, P, 2 lobe + 1): lobe_response of window ``name`` for B axes at once, axis b of
+    length ns[b] with offsets delta[b] (B, P). Five transcendental functions per tone
+    instead of six per (tone, bin): nu = delta - i, so sin(pi (nu + k)) =
+    (-1)^(k + i) sin(pi delta), sin(pi (delta + m) / N) = sin(a) cos(pi m / N) +
+    cos(a) sin(pi m / N) (a = pi delta / N), exp(j pi nu (N - 1) / N) =
+    exp(j pi delta (N - 1) / N) exp(-j pi i (N - 1) / N). With R_m = sin(pi x) /
+    sin(pi x / N) at x = delta + m (its limit N cos(pi x) / cos(pi x / N) where x = 0
+    mod N), window_response's sum is, per bin i, e0 sum_m R_m C[m, i] (_lobe_table):
+
+        re_i = a0 R_-i + sum_k (-1)^k a_k / 2 Re(c_k) (R_(k-i) + R_(-k-i)),
+        im_i = sum_k (-1)^k a_k / 2 Im(c_k) (R_(k-i) - R_(-k-i)),   c_k = exp(j pi k (N-1)/N)."""
+    tabs = [_lobe_table(name, int(n), lobe) for n in ns]
+    m = tabs[0][0]
+    cm, sm, par, Cr, Ci = (np.stack([t[j] for t in tabs]) for j in range(1, 6))
+    nn = np.array(ns, dtype=float)[:, None]
+    ang = np.pi * delta / nn
+    den = np.sin(ang)[..., None] * cm[:, None, :] + np.cos(ang)[..., None] * sm[:, None, :]
+    num = np.sin(np.pi * delta)[..., None] * par[:, None, :]
+    small = np.abs(den) < 1e-12
+    if small.any():
+        bb = np.nonzero(small)[0]
+        x = (delta[..., None] + m)[small]
+        num[small] = nn[bb, 0] * np.cos(np.pi * x)
+        den[small] = np.cos(np.pi * x / nn[bb, 0])
+    R = num / den
+    y0 = np.pi * delta * ((nn - 1) / nn)
+    out = np.zeros(R.shape[:2] + (Cr.shape[2],), complex)
+    out.real, out.imag = R @ Cr, R @ Ci
+    e0 = np.zeros(y0.shape, complex)
+    e0.real, e0.imag = np.cos(y0), np.sin(y0)
+    out *= e0[..., None]
+    return out
+
+
 @functools.lru_cache(maxsize=64)
 def enbw_bins(name: str, n: int) -> float:
     """Equivalent noise bandwidth of window ``name`` (length n), bins: N sum(w^2)/(sum w)^2."""
@@ -616,15 +685,12 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
 
     # 1. placement: per path its lobes' coherent coefficients (P', R, D)
     Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
-    pr = kr0[:, None] + np.arange(-Lr, Lr + 1)[None, :]
-    pd = kd0[:, None] + np.arange(-Ld, Ld + 1)[None, :]
-    if spec.range_window == spec.doppler_window:  # one pass for both axes
-        both = _dtft(WINDOWS[spec.range_window], np.array([nr] * (2 * Lr + 1) + [nd] * (2 * Ld + 1)),
-                     np.concatenate([fr[seen][:, None] - pr, fd[seen][:, None] - pd], axis=1))
-        wr, wd = both[:, :2 * Lr + 1], both[:, 2 * Lr + 1:]
+    if (spec.range_window, Lr) == (spec.doppler_window, Ld):          # both axes in one pass
+        wr, wd = _lobes(spec.range_window, (nr, nd), np.stack([fr[seen] - kr0, fd[seen] - kd0]),
+                        Lr)
     else:
-        wr = window_response(spec.range_window, nr, fr[seen][:, None] - pr)
-        wd = window_response(spec.doppler_window, nd, fd[seen][:, None] - pd)
+        wr = lobe_response(spec.range_window, nr, fr[seen] - kr0, Lr)
+        wd = lobe_response(spec.doppler_window, nd, fd[seen] - kd0, Ld)
     coef = a[seen][:, None, None] * wr[:, :, None] * wd[:, None, :]
     steer = _steering(spec, dep[seen], arr[seen])
 

@@ -15,8 +15,8 @@ import scipy.signal
 import scipy.special
 import scipy.stats
 
-from radar_model.array import (PEAK_DTYPE, ArraySpec, cfar_alpha, measure_paths, path_phase,
-                               range_doppler_cells, window_response)
+from radar_model.array import (PEAK_DTYPE, ArraySpec, cfar_alpha, lobe_response, measure_paths,
+                               path_phase, range_doppler_cells, window_response)
 from radar_model.constants import SPEED_OF_LIGHT_MPS
 
 SEED = 20261215
@@ -648,3 +648,20 @@ def test_range_doppler_cells_reproduce_the_recorded_frames(reference, i):
                                       err_msg=name)
     for name in ("seen", "steer", "pair_key", "pair_path", "pair_coef"):   # bit for bit
         assert _digest(getattr(cells, name)) == str(reference[f"cells_{i}_{name}"]), name
+
+
+@pytest.mark.parametrize("name", ["rect", "hann", "hamming"])
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 16, 203, 256])
+def test_lobe_response_is_the_dtft_of_the_window_about_the_nearest_bin(name, n):
+    """array.lobe_response (the placement's form) against the DTFT summed directly,
+    sum_k w[k] exp(j 2 pi nu k / N) / sum(w) with scipy's window, at offsets -1/2 .. 1/2
+    from the nearest bin, including 0 (the 0/0 limits), +-1/2 and tiny offsets (where
+    window_response's Dirichlet form loses 1e-8 to cancellation); lobes of 1 to 3 bins
+    (wrapping on n < 7 bins)."""
+    delta = np.r_[np.linspace(-0.5, 0.5, 41), 1e-13, -1e-13, 1e-7, -3e-9]
+    w = scipy.signal.get_window({"rect": "boxcar"}.get(name, name), n)
+    k = np.arange(n)
+    for lobe in (1, 2, 3):
+        nu = delta[:, None] - np.arange(-lobe, lobe + 1)[None, :]
+        want = np.exp(2j * np.pi * nu[:, :, None] * k / n) @ w / w.sum()
+        np.testing.assert_allclose(lobe_response(name, n, delta, lobe), want, rtol=0, atol=1e-12)
