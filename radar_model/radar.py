@@ -509,7 +509,7 @@ def path_amplitudes(paths: Paths, n_scatterers: int, spec: RadarSpec, radar_xyz:
     road F_dep F_arr is exactly the two-ray field of lobing.two_ray_power). g_s: the
     Swerling I draw CN(0, 1) of the path's scatterer, one per scatterer per frame,
     shared by all its paths (None ``rng``: 1)."""
-    from .antenna import Beam, direction_angles
+    from .antenna import DEFAULT_FLOOR_DB, direction_angles, gaussian_gain
     from .array import path_phase
     from .lobing import fresnel_reflection, itu_permittivity
 
@@ -517,27 +517,42 @@ def path_amplitudes(paths: Paths, n_scatterers: int, spec: RadarSpec, radar_xyz:
     amp = np.sqrt(10.0 ** (paths.snr_db / 10.0) / M) * path_phase(2.0 * paths.range,
                                                                    spec.carrier_hz)
     if spec.antenna_pattern or spec.road_lobing:
-        tx = Beam(spec.tx_az_bw_rad, spec.tx_el_bw_rad, spec.tilt_rad)
-        rx = Beam(spec.rx_az_bw_rad, spec.rx_el_bw_rad, spec.tilt_rad)
-        H = float(radar_xyz[2])
-        k = 2 * math.pi / spec.wavelength_m
-        eps = itu_permittivity(spec.carrier_hz)
-        for beam, pt, az in ((tx, paths.p_dep, paths.az_dep), (rx, paths.p_arr, paths.az_arr)):
-            _, el = direction_angles(radar_xyz, yaw, pt)
-            g1 = beam.gain(az, el)
-            if spec.antenna_pattern:
-                amp = amp * np.sqrt(g1)
-            if spec.road_lobing:
-                h = np.maximum(pt[:, 2], 0.0)
-                d = np.hypot(pt[:, 0] - radar_xyz[0], pt[:, 1] - radar_xyz[1])
-                r1 = np.sqrt(d * d + (H - h) ** 2)
-                r2 = np.sqrt(d * d + (H + h) ** 2)
-                psi = np.arctan2(H + h, d)
-                gamma = fresnel_reflection(psi, eps, spec.polarization)
-                # r2 - r1 = 4 H h / (r1 + r2), without the cancellation
-                ratio = np.sqrt(beam.gain(az, -psi) / g1) if spec.antenna_pattern else 1.0
-                amp = amp * (1.0 + gamma * ratio * (r1 / r2)
-                             * np.exp(-1j * k * 4.0 * H * h / (r1 + r2)))
+        # both legs in one pass: row 0 the outgoing leg (TX beam at its departure), row 1
+        # the returning one (RX beam at its arrival); antenna.Beam.gain's arithmetic with
+        # the beamwidths as (2, 1) columns (the same roundings, element by element)
+        az_bw = np.array([[spec.tx_az_bw_rad], [spec.rx_az_bw_rad]])
+        el_bw = np.array([[spec.tx_el_bw_rad], [spec.rx_el_bw_rad]])
+        floor = 10.0 ** (DEFAULT_FLOOR_DB / 10.0)
+        az = np.stack([paths.az_dep, paths.az_arr])
+        g_az = gaussian_gain(az, az_bw)
+
+        def gain(el):
+            return np.maximum(g_az * gaussian_gain(el + spec.tilt_rad, el_bw), floor)
+
+        pt = np.stack([paths.p_dep, paths.p_arr])                      # (2, K, 3)
+        _, el = direction_angles(radar_xyz, yaw, pt)
+        g1 = gain(el)
+        factor = [[], []]
+        if spec.antenna_pattern:
+            sg = np.sqrt(g1)
+            factor = [[sg[0]], [sg[1]]]
+        if spec.road_lobing:
+            H = float(radar_xyz[2])
+            k = 2 * math.pi / spec.wavelength_m
+            eps = itu_permittivity(spec.carrier_hz)
+            h = np.maximum(pt[..., 2], 0.0)
+            d = np.hypot(pt[..., 0] - radar_xyz[0], pt[..., 1] - radar_xyz[1])
+            r1 = np.sqrt(d * d + (H - h) ** 2)
+            r2 = np.sqrt(d * d + (H + h) ** 2)
+            psi = np.arctan2(H + h, d)
+            gamma = fresnel_reflection(psi, eps, spec.polarization)
+            # r2 - r1 = 4 H h / (r1 + r2), without the cancellation
+            ratio = np.sqrt(gain(-psi) / g1) if spec.antenna_pattern else 1.0
+            lob = 1.0 + gamma * ratio * (r1 / r2) * np.exp(-1j * k * 4.0 * H * h / (r1 + r2))
+            factor[0].append(lob[0])
+            factor[1].append(lob[1])
+        for f in factor[0] + factor[1]:          # the per-leg order: pattern, then lobing
+            amp = amp * f
     if rng is not None:
         g = rng.standard_normal((n_scatterers, 2))
         amp = amp * ((g[:, 0] + 1j * g[:, 1]) / math.sqrt(2.0))[paths.sc]
