@@ -890,24 +890,28 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
         return np.zeros(0, PEAK_DTYPE)
 
     # 6. truth: every pair feeding the peak's cell, beamformed alone at the peak's bin.
-    # The pairs of detected cell d: the paths of each group whose lobe block covers d
-    # (range offset i, Doppler offsets j), in the order of the placements (path, i, j)
+    # The pairs of detected cell d (only the cells with a peak, uc): the paths of each
+    # group whose lobe block covers d (range offset i, Doppler offsets j), in the order
+    # of the placements (path, i, j)
     Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
+    uc = rows[_first_of_runs(rows)]                                    # rows is sorted
+    rows_c = np.cumsum(_first_of_runs(rows)) - 1                       # row -> its uc
     cen_r, cen_d = f.cen // nd, f.cen % nd
-    i_off = dkr[:, None] - cen_r[None, :] + Lr                         # (D, G)
+    i_off = dkr[uc][:, None] - cen_r[None, :] + Lr                     # (D', G)
     j = np.arange(2 * Ld + 1)
     hit = ((i_off >= 0) & (i_off <= 2 * Lr))[:, :, None] & (
-        (cen_d[None, :, None] + j[None, None, :] - Ld) % nd == dkd[:, None, None])
+        (cen_d[None, :, None] + j[None, None, :] - Ld) % nd == dkd[uc][:, None, None])
     hd, hg, hj = np.nonzero(hit)
     n_h = f.cnt[hg]
     q = np.repeat(f.starts[hg] - np.cumsum(n_h) + n_h, n_h) + np.arange(n_h.sum())  # rows
     q_d, q_j = np.repeat(hd, n_h), np.repeat(hj, n_h)
     q_i = np.repeat(i_off[hd, hg], n_h)
     q_path = f.perm[q]
-    order = np.lexsort((q_j, q_path, q_d))
-    per_cell = np.bincount(q_d, minlength=len(det))
-    cnt = per_cell[rows]
-    lo = (np.cumsum(per_cell) - per_cell)[rows]
+    # sorted by (cell, path, j): one stable sort of the combined key (as np.lexsort)
+    order = np.argsort((q_d * len(f.seen) + q_path) * (2 * Ld + 1) + q_j, kind="stable")
+    per_cell = np.bincount(q_d, minlength=len(uc))
+    cnt = per_cell[rows_c]
+    lo = (np.cumsum(per_cell) - per_cell)[rows_c]
     peak_of = np.repeat(np.arange(len(rows)), cnt)
     pair_of = order[np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(cnt.sum())]
     expo = expo_bin[pk_bin]                                            # (N, G)
