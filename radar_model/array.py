@@ -446,17 +446,20 @@ def _parabolic(lm, l0, lp):
 
 
 def _steering(spec: ArraySpec, az_dep, az_arr) -> np.ndarray:
-    """(P, M) channel responses a_tx(dep) (x) a_rx(arr), TX-major (channel m n_rx + n)."""
-    m = np.arange(spec.n_tx) * spec.tx_spacing_wl
-    n = np.arange(spec.n_rx) * spec.rx_spacing_wl
-    # exp(j 2 pi sin(az) x) as cos + j sin of the same rounded phase (bit for bit)
-    y_tx = 2 * np.pi * np.sin(az_dep)[:, None] * m[None, :]
-    y_rx = 2 * np.pi * np.sin(az_arr)[:, None] * n[None, :]
-    a_tx = np.zeros(y_tx.shape, complex)
-    a_tx.real, a_tx.imag = np.cos(y_tx), np.sin(y_tx)
-    a_rx = np.zeros(y_rx.shape, complex)
-    a_rx.real, a_rx.imag = np.cos(y_rx), np.sin(y_rx)
-    return (a_tx[:, :, None] * a_rx[:, None, :]).reshape(len(az_dep), -1)
+    """(P, M) channel responses a_tx(dep) (x) a_rx(arr), TX-major (channel m n_rx + n).
+    Uniform linear arrays: a_tx[m] = z_tx^m, z_tx = exp(j 2 pi D sin(dep)) (a_rx likewise
+    with d), the powers by a running product (relative error ~ m 1e-16), so one cosine
+    and one sine per path and array instead of one per element."""
+    P = len(az_dep)
+    y = 2 * np.pi * np.stack([np.sin(az_dep) * spec.tx_spacing_wl,
+                              np.sin(az_arr) * spec.rx_spacing_wl])          # (2, P)
+    z = np.zeros((2, P), complex)
+    z.real, z.imag = np.cos(y), np.sin(y)
+    n = max(spec.n_tx, spec.n_rx)
+    pw = np.ones((2, P, n), complex)
+    pw[:, :, 1:] = z[:, :, None]
+    np.cumprod(pw, axis=2, out=pw)
+    return (pw[0, :, :spec.n_tx, None] * pw[1, :, None, :spec.n_rx]).reshape(P, -1)
 
 
 @functools.lru_cache(maxsize=16)

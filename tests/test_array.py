@@ -665,3 +665,21 @@ def test_lobe_response_is_the_dtft_of_the_window_about_the_nearest_bin(name, n):
         nu = delta[:, None] - np.arange(-lobe, lobe + 1)[None, :]
         want = np.exp(2j * np.pi * nu[:, :, None] * k / n) @ w / w.sum()
         np.testing.assert_allclose(lobe_response(name, n, delta, lobe), want, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("layout", [(1, 1), (3, 4), (6, 8), (4, 4, 0.5)])
+def test_steering_is_the_tx_times_rx_array_response(layout):
+    """array._steering (running products of one phasor per path and array) against the
+    direct exp(j 2 pi (m D sin(dep) + n d sin(arr))) per channel m n_rx + n."""
+    from radar_model.array import _steering
+    kw = {"n_tx": layout[0], "n_rx": layout[1]}
+    if len(layout) > 2:
+        kw["tx_spacing_wl"] = layout[2]
+    spec = ArraySpec(**kw)
+    rng = np.random.default_rng(SEED)
+    dep, arr = rng.uniform(-0.3, 0.3, 50), rng.uniform(-0.3, 0.3, 50)
+    m = np.arange(spec.n_tx)[:, None] * spec.tx_spacing_wl
+    n = np.arange(spec.n_rx)[None, :] * spec.rx_spacing_wl
+    want = np.exp(2j * np.pi * (np.sin(dep)[:, None, None] * m
+                                + np.sin(arr)[:, None, None] * n)).reshape(50, -1)
+    np.testing.assert_allclose(_steering(spec, dep, arr), want, rtol=0, atol=1e-13)
