@@ -23,9 +23,16 @@ training cells are ever computed; never a full data cube):
    channel per cell with rectangular windows (|amp|^2 / noise_power = the per-channel
    SNR after range-Doppler integration); a window raises the per-cell noise by its
    equivalent noise bandwidth ENBW = N sum(w^2) / (sum w)^2 (bins), since the signal
-   is normalised to its peak. Cells with a signal get CN(0, sigma^2) per channel; a
-   training cell without one needs only its non-coherent power, sigma^2 Gamma(M, 1)
-   (exactly the sum of M such |noise|^2), drawn on demand. Noise is independent
+   is normalised to its peak. Cells with a signal get n ~ CN(0, sigma^2 I) over their
+   M channels, drawn by projection (exact in distribution): with s the cell's coherent
+   sum and s_hat = s / |s|, n = n1 s_hat + n_perp, n1 ~ CN(0, sigma^2) and n_perp
+   independent of it, |n_perp|^2 ~ sigma^2 Gamma(M - 1) independent of its direction
+   (uniform on the complement of s_hat), so the non-coherent power is
+   |s + n|^2 = ||s| + n1|^2 + sigma^2 Gamma(M - 1): one complex normal and one gamma
+   per cell; only the beamformed cells (detected cells and their 3 x 3) get their
+   full channels, with that same Gamma and a fresh direction. A training cell
+   without a signal needs only its power, sigma^2 Gamma(M, 1) (exactly the sum of M
+   such |noise|^2), drawn on demand. Noise is independent
    from cell to cell (the windows' small inter-bin correlation is neglected).
 3. **CA-CFAR** on the non-coherently integrated map P = sum_v |x_v|^2: a cell under
    test (within +-1 bin of a path's nearest bin) is detected when
@@ -321,6 +328,75 @@ def _dtft(a: tuple[float, ...], n, nu: np.ndarray) -> np.ndarray:
     return phase
 
 
+def lobe_response(name: str, n: int, delta, lobe: int) -> np.ndarray:
+    """(P, 2 lobe + 1) window_response(name, n, delta[:, None] - i), i = -lobe .. lobe:
+    a tone at fractional offset delta (|delta| <= 1/2) from its nearest bin, seen in
+    the bins about it; _lobes does the work."""
+    return _lobes(name, (n,), np.asarray(delta, dtype=float)[None, :], lobe)[0]
+
+
+@functools.lru_cache(maxsize=64)
+def _lobe_table(name: str, n: int, lobe: int):
+    """lobe_response's constants for length n: m = -(lobe + K) .. lobe + K (K + 1 cosine
+    terms), cos and sin(pi m / N) (exactly +-1, 0 where m = 0 mod N), (-1)^m, and the
+    complex (2 (lobe + K) + 1, 2 lobe + 1) matrix C with out_i = e0 sum_m R_m C[m, i]."""
+    a = WINDOWS[name]
+    K = len(a) - 1
+    mmax = lobe + K
+    m = np.arange(-mmax, mmax + 1)
+    whole = m % n == 0
+    sm = np.where(whole, 0.0, np.sin(np.pi * m / n))
+    cm = np.where(whole, np.where((m // n) % 2 == 0, 1.0, -1.0), np.cos(np.pi * m / n))
+    par = np.where(m % 2 == 0, 1.0, -1.0)
+    i = np.arange(-lobe, lobe + 1)
+    col = np.arange(2 * lobe + 1)
+    C = np.zeros((2 * mmax + 1, 2 * lobe + 1), complex)
+    C[mmax - i, col] += a[0]
+    for k in range(1, K + 1):
+        c = np.exp(1j * np.pi * k * (n - 1) / n)
+        f = (-1) ** k * a[k] / 2
+        C[mmax + k - i, col] += f * c
+        C[mmax - k - i, col] += f * np.conj(c)
+    C *= (np.exp(-1j * np.pi * i * ((n - 1) / n)) / (a[0] * n))[None, :]
+    return tuple(_frozen(v) for v in (m, cm, sm, par, np.ascontiguousarray(C.real),
+                                      np.ascontiguousarray(C.imag)))
+
+
+def _lobes(name: str, ns: tuple[int, ...], delta: np.ndarray, lobe: int) -> np.ndarray:
+    """(B, P, 2 lobe + 1): lobe_response of window ``name`` for B axes at once, axis b of
+    length ns[b] with offsets delta[b] (B, P). Five transcendental functions per tone
+    instead of six per (tone, bin): nu = delta - i, so sin(pi (nu + k)) =
+    (-1)^(k + i) sin(pi delta), sin(pi (delta + m) / N) = sin(a) cos(pi m / N) +
+    cos(a) sin(pi m / N) (a = pi delta / N), exp(j pi nu (N - 1) / N) =
+    exp(j pi delta (N - 1) / N) exp(-j pi i (N - 1) / N). With R_m = sin(pi x) /
+    sin(pi x / N) at x = delta + m (its limit N cos(pi x) / cos(pi x / N) where x = 0
+    mod N), window_response's sum is, per bin i, e0 sum_m R_m C[m, i] (_lobe_table):
+
+        re_i = a0 R_-i + sum_k (-1)^k a_k / 2 Re(c_k) (R_(k-i) + R_(-k-i)),
+        im_i = sum_k (-1)^k a_k / 2 Im(c_k) (R_(k-i) - R_(-k-i)),   c_k = exp(j pi k (N-1)/N)."""
+    tabs = [_lobe_table(name, int(n), lobe) for n in ns]
+    m = tabs[0][0]
+    cm, sm, par, Cr, Ci = (np.stack([t[j] for t in tabs]) for j in range(1, 6))
+    nn = np.array(ns, dtype=float)[:, None]
+    ang = np.pi * delta / nn
+    den = np.sin(ang)[..., None] * cm[:, None, :] + np.cos(ang)[..., None] * sm[:, None, :]
+    num = np.sin(np.pi * delta)[..., None] * par[:, None, :]
+    small = np.abs(den) < 1e-12
+    if small.any():
+        bb = np.nonzero(small)[0]
+        x = (delta[..., None] + m)[small]
+        num[small] = nn[bb, 0] * np.cos(np.pi * x)
+        den[small] = np.cos(np.pi * x / nn[bb, 0])
+    R = num / den
+    y0 = np.pi * delta * ((nn - 1) / nn)
+    out = np.zeros(R.shape[:2] + (Cr.shape[2],), complex)
+    out.real, out.imag = R @ Cr, R @ Ci
+    e0 = np.zeros(y0.shape, complex)
+    e0.real, e0.imag = np.cos(y0), np.sin(y0)
+    out *= e0[..., None]
+    return out
+
+
 @functools.lru_cache(maxsize=64)
 def enbw_bins(name: str, n: int) -> float:
     """Equivalent noise bandwidth of window ``name`` (length n), bins: N sum(w^2)/(sum w)^2."""
@@ -370,17 +446,20 @@ def _parabolic(lm, l0, lp):
 
 
 def _steering(spec: ArraySpec, az_dep, az_arr) -> np.ndarray:
-    """(P, M) channel responses a_tx(dep) (x) a_rx(arr), TX-major (channel m n_rx + n)."""
-    m = np.arange(spec.n_tx) * spec.tx_spacing_wl
-    n = np.arange(spec.n_rx) * spec.rx_spacing_wl
-    # exp(j 2 pi sin(az) x) as cos + j sin of the same rounded phase (bit for bit)
-    y_tx = 2 * np.pi * np.sin(az_dep)[:, None] * m[None, :]
-    y_rx = 2 * np.pi * np.sin(az_arr)[:, None] * n[None, :]
-    a_tx = np.zeros(y_tx.shape, complex)
-    a_tx.real, a_tx.imag = np.cos(y_tx), np.sin(y_tx)
-    a_rx = np.zeros(y_rx.shape, complex)
-    a_rx.real, a_rx.imag = np.cos(y_rx), np.sin(y_rx)
-    return (a_tx[:, :, None] * a_rx[:, None, :]).reshape(len(az_dep), -1)
+    """(P, M) channel responses a_tx(dep) (x) a_rx(arr), TX-major (channel m n_rx + n).
+    Uniform linear arrays: a_tx[m] = z_tx^m, z_tx = exp(j 2 pi D sin(dep)) (a_rx likewise
+    with d), the powers by a running product (relative error ~ m 1e-16), so one cosine
+    and one sine per path and array instead of one per element."""
+    P = len(az_dep)
+    y = 2 * np.pi * np.stack([np.sin(az_dep) * spec.tx_spacing_wl,
+                              np.sin(az_arr) * spec.rx_spacing_wl])          # (2, P)
+    z = np.zeros((2, P), complex)
+    z.real, z.imag = np.cos(y), np.sin(y)
+    n = max(spec.n_tx, spec.n_rx)
+    pw = np.ones((2, P, n), complex)
+    pw[:, :, 1:] = z[:, :, None]
+    np.cumprod(pw, axis=2, out=pw)
+    return (pw[0, :, :spec.n_tx, None] * pw[1, :, None, :spec.n_rx]).reshape(P, -1)
 
 
 @functools.lru_cache(maxsize=16)
@@ -453,7 +532,8 @@ class RDCells:
     the (path, cell) placements (path a row of ``seen``, coef the complex amplitude
     times both window responses); index (n_range_bins * n_chirps,) row of each
     computed cell in ``power`` (-1 not computed; signal cells first, rows < len(x));
-    x (S, M) complex channels of the signal cells; power (S + T,) non-coherent power
+    x (S, M) complex channels of the signal cells (array._channels, drawn after the
+    training powers; measure_paths draws only the beamformed ones); power (S + T,) non-coherent power
     sum_v |x_v|^2 (training-only cells drawn as sigma^2 Gamma(M)); cut (C,) keys of the
     cells under test; train_sum, n_train (C,) their CFAR ring; cfar (C,) bool above
     alpha x training mean; local_max (C,) bool the maximum of its 3 x 3.
@@ -551,8 +631,11 @@ class _Frame(NamedTuple):
     (P', R, D), steer (P', M) per path in gate; the paths grouped by nearest cell:
     perm sorts them by it (position q is path perm[q], a row of seen), group g holds
     positions starts[g] ... + cnt[g], nearest cell cen[g] (key); sig, train (keys) the
-    signal and training-only cells; idx the padded lookup (row + 1 in power); x, power,
-    cut (+ cut_pad, padded), t_sum, n_tr, cfar, local_max as RDCells."""
+    signal and training-only cells; idx the padded lookup (row + 1 in power); s (S, M)
+    the signal cells' coherent sums, s_norm |s|, along |s| + n1 (complex: s plus its
+    noise along s / |s|), perp_power the power of the noise orthogonal to s (_channels
+    builds the channels from them); power, cut (+ cut_pad, padded), t_sum, n_tr, cfar,
+    local_max as RDCells."""
 
     seen: np.ndarray
     perm: np.ndarray
@@ -564,7 +647,10 @@ class _Frame(NamedTuple):
     sig: np.ndarray
     train: np.ndarray
     idx: np.ndarray
-    x: np.ndarray
+    s: np.ndarray
+    s_norm: np.ndarray
+    along: np.ndarray
+    perp_power: np.ndarray
     power: np.ndarray
     cut: np.ndarray
     cut_pad: np.ndarray
@@ -602,15 +688,12 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
 
     # 1. placement: per path its lobes' coherent coefficients (P', R, D)
     Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
-    pr = kr0[:, None] + np.arange(-Lr, Lr + 1)[None, :]
-    pd = kd0[:, None] + np.arange(-Ld, Ld + 1)[None, :]
-    if spec.range_window == spec.doppler_window:  # one pass for both axes
-        both = _dtft(WINDOWS[spec.range_window], np.array([nr] * (2 * Lr + 1) + [nd] * (2 * Ld + 1)),
-                     np.concatenate([fr[seen][:, None] - pr, fd[seen][:, None] - pd], axis=1))
-        wr, wd = both[:, :2 * Lr + 1], both[:, 2 * Lr + 1:]
+    if (spec.range_window, Lr) == (spec.doppler_window, Ld):          # both axes in one pass
+        wr, wd = _lobes(spec.range_window, (nr, nd), np.stack([fr[seen] - kr0, fd[seen] - kd0]),
+                        Lr)
     else:
-        wr = window_response(spec.range_window, nr, fr[seen][:, None] - pr)
-        wd = window_response(spec.doppler_window, nd, fd[seen][:, None] - pd)
+        wr = lobe_response(spec.range_window, nr, fr[seen] - kr0, Lr)
+        wd = lobe_response(spec.doppler_window, nd, fd[seen] - kd0, Ld)
     coef = a[seen][:, None, None] * wr[:, :, None] * wd[:, None, :]
     steer = _steering(spec, dep[seen], arr[seen])
 
@@ -644,13 +727,17 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     sigma2 = spec.noise_power * enbw_bins(spec.range_window, nr) * enbw_bins(
         spec.doppler_window, nd)
     target = idx[((kr0 + h) * w + kd0 % nd + h)[:, None] + pad.lobe[None, :]]
-    x = _coherent_sum(coef.reshape(len(seen), -1), steer, target, S, nd < 2 * Ld + 1)
-    noise = rng.standard_normal((S, M, 2))
-    # x + sqrt(sigma^2 / 2) (n0 + j n1), one real part at a time (the same roundings)
+    s = _coherent_sum(coef.reshape(len(seen), -1), steer, target, S, nd < 2 * Ld + 1)
+    # the noise by projection (module docstring, 2.): per signal cell the noise n1 along
+    # s / |s| and the power of the rest, sigma^2 Gamma(M - 1); the channels themselves
+    # only for the cells that are beamformed (_channels)
+    s_norm = np.sqrt(np.sum(s.real ** 2 + s.imag ** 2, axis=1))
+    z = rng.standard_normal((S, 2))
     scale = math.sqrt(sigma2 / 2)
-    x.real += scale * noise[..., 0]
-    x.imag += scale * noise[..., 1]
-    power = np.concatenate([np.sum(x.real ** 2 + x.imag ** 2, axis=1),
+    n1 = scale * z[:, 0] + 1j * (scale * z[:, 1])
+    g_perp = rng.gamma(M - 1, 1.0, S) if M > 1 else np.zeros(S)
+    along = s_norm + n1
+    power = np.concatenate([along.real ** 2 + along.imag ** 2 + sigma2 * g_perp,
                             sigma2 * rng.gamma(M, 1.0, T)])
 
     # 4. CA-CFAR (and the 3 x 3 maximum of P, for RDCells), on the cells under test
@@ -664,9 +751,34 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     p_cut = power[idx[cut_pad] - 1]
     nb_p = np.concatenate([[-np.inf], power])[idx[cut_pad[:, None] + pad.d1[None, :]]]
     return _Frame(seen=seen, perm=perm, coef=coef, steer=steer, starts=starts, cnt=cnt,
-                  cen=cen, sig=sig, train=train, idx=idx, x=x, power=power, cut=cut,
+                  cen=cen, sig=sig, train=train, idx=idx, s=s, s_norm=s_norm, along=along,
+                  perp_power=sigma2 * g_perp, power=power, cut=cut,
                   cut_pad=cut_pad, t_sum=t_sum, n_tr=n_tr,
                   cfar=p_cut > alpha * t_sum / n_tr, local_max=p_cut >= nb_p.max(axis=1))
+
+
+def _channels(f: _Frame, rng, rows: np.ndarray) -> np.ndarray:
+    """(len(rows), M) the channels x = s + n of signal cells ``rows``, consistent with
+    their power: x = s_hat (|s| + n1) + sqrt(perp_power) u, s_hat = s / |s| (the first
+    unit vector where s = 0), u uniform on the unit sphere of the complement of s_hat
+    (a fresh CN(0, I) vector w projected, w - s_hat (s_hat^H w), and normalised), so
+    |x|^2 = |along|^2 + perp_power = power. Draws (len(rows), M, 2) normals (none for
+    M = 1). Exact in distribution: n = n1 s_hat + n_perp with n1 ~ CN(0, sigma^2)
+    and n_perp independent, its norm^2 ~ sigma^2 Gamma(M - 1) independent of its
+    direction, uniform on the complement."""
+    s, s_norm = f.s[rows], f.s_norm[rows]
+    M = s.shape[1]
+    zero = s_norm == 0
+    s_hat = s / np.where(zero, 1.0, s_norm)[:, None]
+    s_hat[zero, 0] = 1.0
+    x = s_hat * f.along[rows][:, None]
+    if M == 1:
+        return x
+    w = rng.standard_normal((len(rows), M, 2)).view(complex)[..., 0]
+    w -= s_hat * np.sum(s_hat.conj() * w, axis=1)[:, None]
+    w *= (np.sqrt(f.perp_power[rows]) / np.sqrt(np.sum(w.real ** 2 + w.imag ** 2, axis=1)))[:, None]
+    x += w
+    return x
 
 
 def range_doppler_cells(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mps,
@@ -691,7 +803,8 @@ def range_doppler_cells(spec: ArraySpec, rng: np.random.Generator, range_m, dopp
     index[f.sig] = np.arange(len(f.sig))
     index[f.train] = len(f.sig) + np.arange(len(f.train))
     return RDCells(seen=f.seen, steer=f.steer, pair_key=(cr * nd + cd)[ok],
-                   pair_path=pp[ok], pair_coef=coef[ok], index=index, x=f.x, power=f.power,
+                   pair_path=pp[ok], pair_coef=coef[ok], index=index,
+                   x=_channels(f, rng, np.arange(len(f.sig))), power=f.power,
                    cut=f.cut, train_sum=f.t_sum, n_train=f.n_tr, cfar=f.cfar,
                    local_max=f.local_max)
 
@@ -705,8 +818,10 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     of departure and arrival at the radar, rad CCW from boresight; amp (P,) complex
     amplitude per channel (sqrt of the per-channel SNR x noise_power, with the carrier
     phase path_phase and any fluctuation already in). Paths outside [0, max_range_m]
-    are not seen. Draws from ``rng``: the signal cells' channel noise, then the
-    training cells' powers. Inputs are not changed. Rows ordered by cell (range bin,
+    are not seen. Draws from ``rng``: the signal cells' noise along their signal, their
+    orthogonal noise powers, the training cells' powers, then the directions of the
+    orthogonal noise of the beamformed cells (module docstring, 2.). Inputs are not
+    changed. Rows ordered by cell (range bin,
     then Doppler bin), then by decreasing beam power.
     """
     f = _frame(spec, rng, range_m, doppler_mps, az_dep, az_arr, amp)
@@ -746,7 +861,7 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     used[0] = 0
     rows_u = np.flatnonzero(used)                                      # row + 1, sorted
     used[rows_u] = np.arange(len(rows_u))
-    ub = np.fft.fft(to_grid(f.x[rows_u - 1]) * win[None, :], n=F, axis=1)
+    ub = np.fft.fft(to_grid(_channels(f, rng, rows_u - 1)) * win[None, :], n=F, axis=1)
     ubp = ub.real ** 2 + ub.imag ** 2                                  # (U, F)
     bp = ubp[used[f.idx[dpad]]]                                        # (D, F)
     bn = noise_hat * np.sum(win ** 2 / count)                          # beam noise power
@@ -778,24 +893,28 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
         return np.zeros(0, PEAK_DTYPE)
 
     # 6. truth: every pair feeding the peak's cell, beamformed alone at the peak's bin.
-    # The pairs of detected cell d: the paths of each group whose lobe block covers d
-    # (range offset i, Doppler offsets j), in the order of the placements (path, i, j)
+    # The pairs of detected cell d (only the cells with a peak, uc): the paths of each
+    # group whose lobe block covers d (range offset i, Doppler offsets j), in the order
+    # of the placements (path, i, j)
     Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
+    uc = rows[_first_of_runs(rows)]                                    # rows is sorted
+    rows_c = np.cumsum(_first_of_runs(rows)) - 1                       # row -> its uc
     cen_r, cen_d = f.cen // nd, f.cen % nd
-    i_off = dkr[:, None] - cen_r[None, :] + Lr                         # (D, G)
+    i_off = dkr[uc][:, None] - cen_r[None, :] + Lr                     # (D', G)
     j = np.arange(2 * Ld + 1)
     hit = ((i_off >= 0) & (i_off <= 2 * Lr))[:, :, None] & (
-        (cen_d[None, :, None] + j[None, None, :] - Ld) % nd == dkd[:, None, None])
+        (cen_d[None, :, None] + j[None, None, :] - Ld) % nd == dkd[uc][:, None, None])
     hd, hg, hj = np.nonzero(hit)
     n_h = f.cnt[hg]
     q = np.repeat(f.starts[hg] - np.cumsum(n_h) + n_h, n_h) + np.arange(n_h.sum())  # rows
     q_d, q_j = np.repeat(hd, n_h), np.repeat(hj, n_h)
     q_i = np.repeat(i_off[hd, hg], n_h)
     q_path = f.perm[q]
-    order = np.lexsort((q_j, q_path, q_d))
-    per_cell = np.bincount(q_d, minlength=len(det))
-    cnt = per_cell[rows]
-    lo = (np.cumsum(per_cell) - per_cell)[rows]
+    # sorted by (cell, path, j): one stable sort of the combined key (as np.lexsort)
+    order = np.argsort((q_d * len(f.seen) + q_path) * (2 * Ld + 1) + q_j, kind="stable")
+    per_cell = np.bincount(q_d, minlength=len(uc))
+    cnt = per_cell[rows_c]
+    lo = (np.cumsum(per_cell) - per_cell)[rows_c]
     peak_of = np.repeat(np.arange(len(rows)), cnt)
     pair_of = order[np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(cnt.sum())]
     expo = expo_bin[pk_bin]                                            # (N, G)
