@@ -809,6 +809,100 @@ def range_doppler_cells(spec: ArraySpec, rng: np.random.Generator, range_m, dopp
                    local_max=f.local_max)
 
 
+def _roll(a: np.ndarray, k: int) -> np.ndarray:
+    """np.roll(a, k, axis=-1) for k = +-1, as two slices (a new array)."""
+    if k == 1:
+        return np.concatenate([a[..., -1:], a[..., :-1]], axis=-1)
+    return np.concatenate([a[..., 1:], a[..., :1]], axis=-1)
+
+
+def _angle_peaks(spec: ArraySpec, bp: np.ndarray, nbp: np.ndarray, bn: np.ndarray):
+    """Stage 4's angle peaks of D detected cells: beam powers bp (D, F), the beam powers
+    of their 3 x 3 cells nbp (D, 9, F) (range-major, the cell itself at 4; 0 for a cell
+    outside the gate), beam noise bn (D,). Returns (rows, bins, sin(az), log power at
+    the vertex) of the up to K peaks per cell, strongest first.
+
+    A peak is a local maximum in angle inside the field of view above -ln(Pfa) bn, and
+    peak grouping per beam: the largest beam power of its bin over the 3 x 3 cells (a
+    point target's lobe cells share its steering, so they peak in the same bin) and
+    no neighbour cell holds a larger angle peak one bin away (found in review: noise
+    put the maxima of a target's two equal range cells in adjacent bins, two reports
+    in 5 % of the frames). Two targets two cells apart at other angles both stay."""
+    F = spec.angle_fft_size
+    b_signed, in_fov, _ = _angle_bins(spec)
+    nb_max = nbp.max(axis=1)
+    upk = np.where((nbp > _roll(nbp, 1)) & (nbp >= _roll(nbp, -1)), nbp, 0.0)
+    upk[:, 4, :] = 0.0
+    nb_pk = np.maximum(_roll(upk, 1), _roll(upk, -1)).max(axis=1)
+    cand = (bp > _roll(bp, 1)) & (bp >= _roll(bp, -1)) & in_fov[None, :] & (bp >= nb_max) & (
+        bp >= nb_pk) & (bp > -math.log(spec.pfa) * bn[:, None])
+    K = spec.max_peaks_per_cell
+    score = np.where(cand, bp, -np.inf)
+    top = np.argsort(-score, axis=1, kind="stable")[:, :K]             # (D, K)
+    keep = np.take_along_axis(score, top, axis=1) > -np.inf
+    pk_cell, pk_k = np.nonzero(keep)
+    pk_bin = top[pk_cell, pk_k]
+    rows = np.arange(len(bp))[pk_cell]
+    la = np.log(bp[rows, (pk_bin - 1) % F])
+    lb = np.log(bp[rows, pk_bin])
+    lc = np.log(bp[rows, (pk_bin + 1) % F])
+    d_a, lvert = _parabolic(la, lb, lc)
+    u = (b_signed[pk_bin] + d_a) / (F * spec.rx_spacing_wl)
+    good = (np.abs(u) <= 1) & (np.abs(np.arcsin(np.clip(u, -1, 1))) <= spec.azimuth_fov_rad / 2)
+    return rows[good], pk_bin[good], u[good], lvert[good]
+
+
+def noise_cell_peaks(spec: ArraySpec, rng: np.random.Generator, range_bin, doppler_bin
+                     ) -> np.ndarray:
+    """The reports of noise-only cells that CA-CFAR detected (PEAK_DTYPE, path -1,
+    n_paths 0): what measure_paths would report of a detected cell far from any path,
+    drawn exactly for the cells it does not compute (radar.array_false_alarms draws
+    how many and where). Per cell: the training sum Z ~ sigma^2 Gamma(N M) (the full
+    ring), the cell's integrated power P ~ sigma^2 Gamma(M) conditioned on exceeding
+    alpha Z / N (inverse of the regularized upper incomplete gamma), its channels
+    sqrt(P) times a uniform direction, its 8 neighbours CN(0, sigma^2 I); then
+    measure_paths' angle stage (_angle_peaks: threshold, peak grouping, K, the
+    parabolas) and its range/Doppler parabolas on P. So a detected noise cell makes a
+    report only if an angle peak passes, at the rate the computed cells have."""
+    kr = np.asarray(range_bin, dtype=np.int64)
+    kd = np.asarray(doppler_bin, dtype=np.int64)
+    n = len(kr)
+    if n == 0:
+        return np.zeros(0, PEAK_DTYPE)
+    M, nd = spec.n_virtual, spec.n_chirps
+    sigma2 = spec.noise_power * enbw_bins(spec.range_window, spec.n_range_bins) * enbw_bins(
+        spec.doppler_window, nd)
+    N = len(_ring_offsets(spec)[0])
+    alpha = cfar_alpha(N, M, spec.pfa)
+    z = sigma2 * rng.gamma(N * M, 1.0, n)
+    tau = alpha * z / N
+    tail = scipy.special.gammaincc(M, tau / sigma2)
+    p = sigma2 * scipy.special.gammainccinv(M, rng.uniform(0.0, 1.0, n) * tail)
+    g = rng.standard_normal((n, 9, M, 2))
+    x = (g[..., 0] + 1j * g[..., 1]) * math.sqrt(sigma2 / 2)
+    c = x[:, 4]
+    x[:, 4] = c * (np.sqrt(p) / np.linalg.norm(c, axis=1))[:, None]
+    G, F = spec.grid_size, spec.angle_fft_size
+    count, to_grid = _grid(spec)
+    win = _angle_window(spec.angle_window, G)
+    beam = np.fft.fft(to_grid(x.reshape(n * 9, M)) * win[None, :], n=F, axis=1)
+    nbp = (beam.real ** 2 + beam.imag ** 2).reshape(n, 9, F)
+    bn = z / (N * M) * np.sum(win ** 2 / count)
+    rows, _, u, lvert = _angle_peaks(spec, nbp[:, 4], nbp, bn)
+    pw = np.sum(x.real ** 2 + x.imag ** 2, axis=2)                     # (n, 9) NCI power
+    lp = np.log(pw)
+    d_r, _ = _parabolic(lp[:, 1], lp[:, 4], lp[:, 7])
+    d_d, _ = _parabolic(lp[:, 3], lp[:, 4], lp[:, 5])
+    out = np.zeros(len(rows), PEAK_DTYPE)
+    out["range"] = (kr[rows] + d_r[rows]) * spec.range_res_m
+    out["v_d"] = ((kd[rows] + d_d[rows] + nd / 2) % nd - nd / 2) * spec.doppler_res_mps
+    out["azimuth"] = np.arcsin(u)
+    out["snr_db"] = 10 * (lvert - np.log(bn[rows])) / math.log(10)
+    out["path"], out["purity"], out["n_paths"] = -1, 1.0, 0
+    out["range_bin"], out["doppler_bin"] = kr[rows], kd[rows] % nd
+    return out
+
+
 def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mps, az_dep,
                   az_arr, amp) -> np.ndarray:
     """What an array radar of ``spec`` reports of P paths: PEAK_DTYPE rows.
@@ -865,30 +959,9 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     ubp = ub.real ** 2 + ub.imag ** 2                                  # (U, F)
     bp = ubp[used[f.idx[dpad]]]                                        # (D, F)
     bn = noise_hat * np.sum(win ** 2 / count)                          # beam noise power
-    left = np.concatenate([bp[:, -1:], bp[:, :-1]], axis=1)           # bin b - 1 (roll)
-    right = np.concatenate([bp[:, 1:], bp[:, :1]], axis=1)            # bin b + 1
-    b_signed, in_fov, expo_bin = _angle_bins(spec)
-    # peak grouping per beam: a peak must also be the largest beam power of its angle bin
-    # over the 3 x 3 range-Doppler cells about it (a point target's lobe cells share its
-    # steering, so they peak in the same bin), so one target gives one report while two
-    # targets two cells apart at different angles (two lanes) both stay
-    nb_max = np.where((nb > 0)[:, :, None], ubp[used[nb]], 0.0).max(axis=1)   # (D, F)
-    cand = (bp > left) & (bp >= right) & in_fov[None, :] & (bp >= nb_max) & (
-        bp > -math.log(spec.pfa) * bn[:, None])
-    K = spec.max_peaks_per_cell
-    score = np.where(cand, bp, -np.inf)
-    top = np.argsort(-score, axis=1, kind="stable")[:, :K]             # (D, K)
-    keep = np.take_along_axis(score, top, axis=1) > -np.inf
-    pk_cell, pk_k = np.nonzero(keep)
-    pk_bin = top[pk_cell, pk_k]
-    rows = np.arange(len(det))[pk_cell]
-    la = np.log(bp[rows, (pk_bin - 1) % F])
-    lb = np.log(bp[rows, pk_bin])
-    lc = np.log(bp[rows, (pk_bin + 1) % F])
-    d_a, lvert = _parabolic(la, lb, lc)
-    u = (b_signed[pk_bin] + d_a) / (F * spec.rx_spacing_wl)
-    good = (np.abs(u) <= 1) & (np.abs(np.arcsin(np.clip(u, -1, 1))) <= spec.azimuth_fov_rad / 2)
-    rows, pk_bin, u, lvert = rows[good], pk_bin[good], u[good], lvert[good]
+    _, _, expo_bin = _angle_bins(spec)
+    nbp = np.where((nb > 0)[:, :, None], ubp[used[nb]], 0.0)           # (D, 9, F)
+    rows, pk_bin, u, lvert = _angle_peaks(spec, bp, nbp, bn)
     if len(rows) == 0:
         return np.zeros(0, PEAK_DTYPE)
 

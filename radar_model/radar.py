@@ -599,36 +599,38 @@ def measure_array(paths: Paths, sc: Scatterers, ids: np.ndarray, spec: RadarSpec
 
 def array_false_alarms(spec: RadarSpec, aspec, rng: np.random.Generator) -> np.ndarray:
     """Noise false alarms of the range-Doppler cells measure_paths did not compute
-    (POINT_DTYPE, no truth): the cells inside the range gate whose Doppler passes the
-    static filter, each a false alarm with probability pfa (CA-CFAR's design: the
-    alpha of array.cfar_alpha is exact for the M channels), a Poisson number of
-    them at cell centres uniform over those cells, one angle each (uniform in sin
-    over the field of view), SNR the threshold plus an exponential excess of mean 1
-    (the square-law tail). The few cells computed around the paths (a 5 x 5 block
-    about each) are counted as uncomputed: at most 25 x paths x pfa extra alarms
-    (~1e-2 a frame)."""
+    (POINT_DTYPE, no truth): the cells inside the range gate whose Doppler bin passes
+    the static filter are CA-CFAR detections with probability pfa each (the alpha of
+    array.cfar_alpha is exact for the M channels): a Poisson number of them, uniform
+    over those cells, each then reported as measure_paths would report a detected
+    noise-only cell (array.noise_cell_peaks: an angle peak must pass too, so
+    far fewer than pfa per cell end as points - found in review, where every
+    uncomputed alarm was reported and cells away from traffic false-alarmed 5x more
+    than cells near it). The few cells computed about the paths are counted as
+    uncomputed: at most 9 x paths x pfa extra detections (~5e-3 a frame)."""
+    from .array import noise_cell_peaks
+
     dr, dv = aspec.range_res_m, aspec.doppler_res_mps
     nd = aspec.n_chirps
     k_lo = math.ceil(spec.min_range_m / dr)
     k_hi = math.floor(spec.max_range_m / dr)
-    v_bins = (np.arange(nd) - nd // 2) * dv
-    moving = np.flatnonzero(np.abs(v_bins) >= spec.static_filter_mps)
+    signed = (np.arange(nd) + nd // 2) % nd - nd // 2            # Doppler bin k <-> k dv
+    moving = np.flatnonzero(np.abs(signed * dv) >= spec.static_filter_mps)
     n_cells = max(k_hi - k_lo + 1, 0) * len(moving)
     n = rng.poisson(spec.pfa * n_cells)
-    out = np.zeros(n, POINT_DTYPE)
     if n == 0:
-        return out
-    out["range"] = rng.integers(k_lo, k_hi + 1, n) * dr
-    out["v_d"] = v_bins[moving[rng.integers(0, len(moving), n)]]
-    s = math.sin(spec.azimuth_fov_rad / 2)
-    out["azimuth"] = np.arcsin(rng.uniform(-s, s, n))
-    out["snr_db"] = spec.threshold_db + 10 * np.log10(1 + rng.exponential(1.0, n) /
-                                                       -math.log(spec.pfa))
+        return np.zeros(0, POINT_DTYPE)
+    kr = rng.integers(k_lo, k_hi + 1, n)
+    kd = moving[rng.integers(0, len(moving), n)]
+    pk = noise_cell_peaks(aspec, rng, kr, kd)
+    out = np.zeros(len(pk), POINT_DTYPE)
+    for name in ("range", "azimuth", "v_d", "snr_db", "purity", "n_paths"):
+        out[name] = pk[name]
     out["facet"] = -1
     for c in ("sx", "sy", "sz", "qx", "qy", "qz"):
         out[c] = np.nan
-    out["purity"] = 1.0
-    return out
+    return out[(out["range"] >= spec.min_range_m) & (out["range"] <= spec.max_range_m)
+               & (np.abs(out["v_d"]) >= spec.static_filter_mps)]
 
 
 def merge_cells(pts: np.ndarray, spec: RadarSpec) -> np.ndarray:

@@ -159,19 +159,29 @@ def test_an_array_frame_reports_points_with_the_truth_of_their_strongest_path(tu
     assert other.points.tobytes() != p.tobytes()
 
 
-def test_false_alarms_follow_pfa_over_the_uncomputed_cells():
+def test_false_alarms_of_the_uncomputed_cells_are_detections_that_pass_the_angle_stage():
+    """pfa x cells CFAR detections a frame (counted by hand: range bins in [30, 400] m
+    at 2 m, Doppler bins with |v| >= 0.3 m/s), of which only those with an angle peak
+    above the beam threshold become points (tests/test_review13.py checks the rate
+    equals the computed cells'): fewer points than detections, but some; each without
+    truth, inside the gate, the field of view and the static filter, above the
+    threshold."""
     spec = replace(ARRAY, pfa=1e-3)
     aspec = spec.array_spec()
-    n = [len(rm.array_false_alarms(spec, aspec, np.random.default_rng(k))) for k in range(400)]
-    # independent count: range bins in [30, 400] m at 2 m, Doppler bins with |v| >= 0.3
+    fa = [rm.array_false_alarms(spec, aspec, np.random.default_rng(k)) for k in range(200)]
     dr, dv = aspec.range_res_m, aspec.doppler_res_mps
     kr = math.floor(400 / dr) - math.ceil(30 / dr) + 1
     kv = sum(abs((k - 128) * dv) >= 0.3 for k in range(256))
     lam = 1e-3 * kr * kv
-    assert abs(np.mean(n) - lam) < 4 * math.sqrt(lam / 400)
-    fa = rm.array_false_alarms(spec, aspec, np.random.default_rng(0))
+    n = np.array([len(f) for f in fa])
+    assert 0.02 * lam < n.mean() < lam - 4 * math.sqrt(lam / 200)
+    fa = np.concatenate(fa)
     assert (fa["order"] == 0).all() and (fa["vehicle_id"] == "").all()
+    assert (fa["n_paths"] == 0).all() and np.isnan(fa["sx"]).all()
     assert (fa["snr_db"] >= spec.threshold_db).all()
+    assert (fa["range"] >= 30).all() and (fa["range"] <= 400).all()
+    assert (np.abs(fa["v_d"]) >= 0.3).all()
+    assert (np.abs(fa["azimuth"]) <= spec.azimuth_fov_rad / 2 + 1e-12).all()
 
 
 def test_the_spec_resolves_the_array_modes_defaults():
