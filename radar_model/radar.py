@@ -477,10 +477,15 @@ def measure(paths: Paths, sc: Scatterers, ids: np.ndarray, spec: RadarSpec,
     if not spec.ideal:
         out = merge_cells(out, spec)
         out = np.concatenate([out, clutter(spec, rng)])
+    return _budget_and_publish(out, spec, published_pose)
+
+
+def _budget_and_publish(out: np.ndarray, spec: RadarSpec, cal: RadarPose) -> np.ndarray:
+    """The strongest max_points rows, x, y through the pose the radar believes it has
+    (``out`` is filled in place): a 2D radar reports horizontal distance r along az (it
+    cannot know elevation)."""
     if len(out) > spec.max_points:
         out = out[np.argsort(-out["snr_db"], kind="stable")[:spec.max_points]]
-    # a 2D radar reports horizontal distance r along az (it cannot know elevation)
-    cal = published_pose
     heading = cal.yaw + out["azimuth"]
     out["x"] = cal.x + out["range"] * np.cos(heading)
     out["y"] = cal.y + out["range"] * np.sin(heading)
@@ -588,13 +593,7 @@ def measure_array(paths: Paths, sc: Scatterers, ids: np.ndarray, spec: RadarSpec
     out["sx"], out["sy"], out["sz"] = sc.xyz[si].T if len(pk) else ([], [], [])
     out["qx"], out["qy"], out["qz"] = paths.q[j].T if len(pk) else ([], [], [])
     out = np.concatenate([out, array_false_alarms(spec, aspec, rng)])
-    if len(out) > spec.max_points:
-        out = out[np.argsort(-out["snr_db"], kind="stable")[:spec.max_points]]
-    cal = published_pose
-    heading = cal.yaw + out["azimuth"]
-    out["x"] = cal.x + out["range"] * np.cos(heading)
-    out["y"] = cal.y + out["range"] * np.sin(heading)
-    return out
+    return _budget_and_publish(out, spec, published_pose)
 
 
 def array_false_alarms(spec: RadarSpec, aspec, rng: np.random.Generator) -> np.ndarray:
