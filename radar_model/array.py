@@ -77,6 +77,18 @@ import scipy.special
 
 from .constants import SPEED_OF_LIGHT_MPS
 
+#: The hot loops as compiled kernels (radar_model/_array_kernels.py, numba); False: the
+#: numpy reference implementation they are tested equal to (tests/test_array.py).
+_USE_KERNELS = True
+
+
+@functools.cache
+def _kernels():
+    """radar_model._array_kernels, imported on the first array frame (numba's import
+    costs a fraction of a second; the points mode never pays it)."""
+    from . import _array_kernels
+    return _array_kernels
+
 #: Windows by name: cosine-sum coefficients a_k of w[n] = sum_k (-1)^k a_k cos(2 pi k n / N)
 #: (periodic, "DFT-even", as scipy.signal.get_window(name, N) builds them), so their DTFT
 #: is a sum of shifted Dirichlet kernels (window_response).
@@ -487,6 +499,15 @@ def _grid(spec: ArraySpec):
 
 
 @functools.lru_cache(maxsize=16)
+def _grid_map(spec: ArraySpec) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) virtual-grid element of each channel and 1 / (channels on that element):
+    _grid's to_grid as a channel loop (channels added in order, as its layers)."""
+    pos = (np.arange(spec.n_tx)[:, None] * spec.tx_step + np.arange(spec.n_rx)[None, :]).ravel()
+    count = np.bincount(pos, minlength=spec.grid_size).astype(float)
+    return _frozen(pos.astype(np.int64)), _frozen(1.0 / count[pos])
+
+
+@functools.lru_cache(maxsize=16)
 def _ring_offsets(spec: ArraySpec) -> tuple[np.ndarray, np.ndarray]:
     o = spec.cfar_guard + spec.cfar_train
     dr, dd = np.meshgrid(np.arange(-o, o + 1), np.arange(-o, o + 1), indexing="ij")
@@ -617,6 +638,8 @@ def _coherent_sum(coef, steer, target, n_sig, lobe_wraps: bool) -> np.ndarray:
     (CSC needs no sort): each cell adds its paths one after another in input order, as
     the (cell, path) COO -> CSR matrix it replaces did (a lobe that wraps onto itself
     in Doppler, few chirps, sums its two placements first, as COO duplicates were)."""
+    if _USE_KERNELS and not lobe_wraps:
+        return _kernels().coherent_sum(coef, steer, target, n_sig)
     P, L = target.shape
     place = scipy.sparse.csc_matrix((coef.ravel(), target.ravel().astype(np.int32),
                                      np.arange(0, P * L + 1, L, dtype=np.int32)),
@@ -741,7 +764,10 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
                             sigma2 * rng.gamma(M, 1.0, T)])
 
     # 4. CA-CFAR (and the 3 x 3 maximum of P, for RDCells), on the cells under test
-    t_sum = np.concatenate([[0.0], power])[idx[ring]].sum(axis=1)
+    if _USE_KERNELS:
+        t_sum = _kernels().ring_sums(np.concatenate([[0.0], power]), idx, ring)
+    else:
+        t_sum = np.concatenate([[0.0], power])[idx[ring]].sum(axis=1)
     n_tr = pad.n_ring_row[cut // nd]
     n_full = len(pad.ring)
     alpha = np.full(len(cut), cfar_alpha(n_full, M, spec.pfa))
@@ -830,6 +856,10 @@ def _angle_peaks(spec: ArraySpec, bp: np.ndarray, nbp: np.ndarray, bn: np.ndarra
     in 5 % of the frames). Two targets two cells apart at other angles both stay."""
     F = spec.angle_fft_size
     b_signed, in_fov, _ = _angle_bins(spec)
+    if _USE_KERNELS:
+        rows, pk_bin, d_a, lvert = _kernels().angle_peaks(
+            bp, nbp, bn, in_fov, -math.log(spec.pfa), spec.max_peaks_per_cell)
+        return _angle_tail(spec, rows, pk_bin, d_a, lvert)
     nb_max = nbp.max(axis=1)
     upk = np.where((nbp > _roll(nbp, 1)) & (nbp >= _roll(nbp, -1)), nbp, 0.0)
     upk[:, 4, :] = 0.0
@@ -847,6 +877,13 @@ def _angle_peaks(spec: ArraySpec, bp: np.ndarray, nbp: np.ndarray, bn: np.ndarra
     lb = np.log(bp[rows, pk_bin])
     lc = np.log(bp[rows, (pk_bin + 1) % F])
     d_a, lvert = _parabolic(la, lb, lc)
+    return _angle_tail(spec, rows, pk_bin, d_a, lvert)
+
+
+def _angle_tail(spec: ArraySpec, rows, pk_bin, d_a, lvert):
+    """_angle_peaks' last step: sin(az) of the interpolated peaks, those inside the FOV."""
+    F = spec.angle_fft_size
+    b_signed = _angle_bins(spec)[0]
     u = (b_signed[pk_bin] + d_a) / (F * spec.rx_spacing_wl)
     good = (np.abs(u) <= 1) & (np.abs(np.arcsin(np.clip(u, -1, 1))) <= spec.azimuth_fov_rad / 2)
     return rows[good], pk_bin[good], u[good], lvert[good]
@@ -973,6 +1010,14 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     uc = rows[_first_of_runs(rows)]                                    # rows is sorted
     rows_c = np.cumsum(_first_of_runs(rows)) - 1                       # row -> its uc
     cen_r, cen_d = f.cen // nd, f.cen % nd
+    if _USE_KERNELS:
+        pos, scale = _grid_map(spec)
+        t_path, purity, n_pairs = _kernels().truth(
+            dkr[uc], dkd[uc], rows_c, pk_bin, cen_r, cen_d, f.starts, f.cnt, f.perm, f.coef,
+            f.steer, pos, scale, spec.grid_size == spec.n_virtual, expo_bin, Lr, Ld, nd,
+            len(f.seen))
+        return _peaks_out(spec, f, rows, dkr, dkd, d_r, d_d, u, lvert, bn,
+                          f.seen[t_path], purity, n_pairs)
     i_off = dkr[uc][:, None] - cen_r[None, :] + Lr                     # (D', G)
     j = np.arange(2 * Ld + 1)
     hit = ((i_off >= 0) & (i_off <= 2 * Lr))[:, :, None] & (
@@ -1002,14 +1047,21 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     first = np.flatnonzero(is_best)
     first = first[_first_of_runs(peak_of[first])]
 
+    return _peaks_out(spec, f, rows, dkr, dkd, d_r, d_d, u, lvert, bn,
+                      f.seen[q_path[pair_of[first]]],
+                      np.where(total > 0, best / np.where(total > 0, total, 1.0), 1.0), cnt)
+
+
+def _peaks_out(spec, f, rows, dkr, dkd, d_r, d_d, u, lvert, bn, path, purity, n_paths):
+    nd = spec.n_chirps
     out = np.zeros(len(rows), PEAK_DTYPE)
     out["range"] = (dkr[rows] + d_r[rows]) * spec.range_res_m
     dop = (dkd[rows] + d_d[rows] + nd / 2) % nd - nd / 2
     out["v_d"] = dop * spec.doppler_res_mps
     out["azimuth"] = np.arcsin(u)
     out["snr_db"] = 10 * (lvert - np.log(bn[rows])) / math.log(10)
-    out["path"] = f.seen[q_path[pair_of[first]]]
-    out["purity"] = np.where(total > 0, best / np.where(total > 0, total, 1.0), 1.0)
-    out["n_paths"] = cnt
+    out["path"] = path
+    out["purity"] = purity
+    out["n_paths"] = n_paths
     out["range_bin"], out["doppler_bin"] = dkr[rows], dkd[rows]
     return out

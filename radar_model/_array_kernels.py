@@ -1,0 +1,185 @@
+"""Compiled kernels (numba) for the hot loops of the array measurement chain
+(radar_model/array.py): plain loops over placements, cells and channels that replace
+some hundred small numpy calls per frame. No random draws here: array.py draws the
+same arrays in the same order and passes them in. Each kernel has its numpy
+reference in array.py (``_USE_KERNELS = False`` selects it); tests/test_array.py checks
+them equal on random frames (up to the order of floating-point sums).
+
+cache=True: compiled once per machine into __pycache__ (numba's cache), so a fresh
+process pays the import of numba and the cache load, not the compile.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def coherent_sum(coef, steer, target, n_sig):
+    """(n_sig, M) sum over placements (p, l) of coef[p, l] * steer[p, :] into cell
+    target[p, l] - 1 (0: outside the gate, dropped); paths in input order, each path's
+    placements in l order (as the CSC product of array._coherent_sum). Real and
+    imaginary parts in separate rows, so the channel loop vectorises."""
+    P, L = target.shape
+    M = steer.shape[1]
+    sr = np.ascontiguousarray(steer.real)
+    si = np.ascontiguousarray(steer.imag)
+    o_r = np.zeros((n_sig + 1, M))
+    o_i = np.zeros((n_sig + 1, M))
+    for p in range(P):
+        a_r = sr[p]
+        a_i = si[p]
+        for k in range(L):
+            t = target[p, k]
+            if t == 0:
+                continue
+            c_r, c_i = coef[p, k].real, coef[p, k].imag
+            y_r = o_r[t]
+            y_i = o_i[t]
+            for m in range(M):
+                y_r[m] += c_r * a_r[m] - c_i * a_i[m]
+                y_i[m] += c_r * a_i[m] + c_i * a_r[m]
+    out = np.zeros((n_sig, M), np.complex128)
+    for t in range(n_sig):
+        for m in range(M):
+            out[t, m] = complex(o_r[t + 1, m], o_i[t + 1, m])
+    return out
+
+
+@numba.njit(cache=True)
+def ring_sums(power_pad, idx, ring):
+    """(C,) per cell under test the sum of power_pad[idx[ring[c, :]]] (power_pad[0] = 0)."""
+    C, N = ring.shape
+    out = np.zeros(C)
+    for c in range(C):
+        acc = 0.0
+        for n in range(N):
+            acc += power_pad[idx[ring[c, n]]]
+        out[c] = acc
+    return out
+
+
+@numba.njit(cache=True)
+def angle_peaks(bp, nbp, bn, in_fov, log_pfa_neg, K):
+    """array._angle_peaks' candidate mask and top-K selection, then its parabolas:
+    returns (rows, bins, offset d_a, log power at the vertex) of the up to K peaks per
+    cell, strongest first (ties: the lower bin first, as a stable argsort)."""
+    D, F = bp.shape
+    NB = nbp.shape[1]
+    rows = np.zeros(D * K, np.int64)
+    bins = np.zeros(D * K, np.int64)
+    d_out = np.zeros(D * K)
+    l_out = np.zeros(D * K)
+    score = np.zeros(F)
+    cand = np.zeros(F, np.bool_)
+    n = 0
+    for d in range(D):
+        thr = log_pfa_neg * bn[d]
+        for f in range(F):
+            fm, fp = (f - 1) % F, (f + 1) % F
+            b = bp[d, f]
+            ok = in_fov[f] and b > bp[d, fm] and b >= bp[d, fp] and b > thr
+            if ok:
+                mx = nbp[d, 0, f]
+                pk = 0.0
+                for c in range(NB):
+                    v = nbp[d, c, f]
+                    if v > mx:
+                        mx = v
+                    if c != 4:
+                        # neighbour c's angle peaks one bin away (0 where none)
+                        for g in (fm, fp):
+                            w = nbp[d, c, g]
+                            if w > nbp[d, c, (g - 1) % F] and w >= nbp[d, c, (g + 1) % F] \
+                                    and w > pk:
+                                pk = w
+                ok = b >= mx and b >= pk
+            cand[f] = ok
+            score[f] = b
+        for _k in range(K):
+            best = -1
+            for f in range(F):
+                if cand[f] and (best < 0 or score[f] > score[best]):
+                    best = f
+            if best < 0:
+                break
+            cand[best] = False
+            la = math.log(bp[d, (best - 1) % F])
+            lb = math.log(bp[d, best])
+            lc = math.log(bp[d, (best + 1) % F])
+            den = la - 2 * lb + lc
+            da = 0.5 * (la - lc) / den if den < 0 else 0.0
+            da = min(max(da, -0.5), 0.5)
+            rows[n], bins[n], d_out[n] = d, best, da
+            l_out[n] = lb - 0.25 * (la - lc) * da
+            n += 1
+    return rows[:n], bins[:n], d_out[:n], l_out[:n]
+
+
+@numba.njit(cache=True)
+def truth(uc_r, uc_d, peak_cell, peak_bin, cen_r, cen_d, starts, cnt, perm, coef, steer,
+          pos, scale, filled, expo, Lr, Ld, nd, n_seen):
+    """array.measure_paths' stage 6 per peak: every (path, Doppler offset j) placement
+    whose lobe block covers the peak's cell (uc_r, uc_d)[peak_cell], in (path, j) order,
+    beamformed alone at the peak's bin: val = coef[path, i, j] * sum_g grid(steer)[g]
+    expo[bin, g]. Returns per peak the path (row of seen) of the first placement with
+    the largest |val|^2, its share of the summed |val|^2 (1 where the sum is 0) and the
+    number of placements."""
+    n_pk = len(peak_cell)
+    G = expo.shape[1]
+    M = steer.shape[1]
+    J = 2 * Ld + 1
+    out_path = np.zeros(n_pk, np.int64)
+    out_pur = np.zeros(n_pk)
+    out_n = np.zeros(n_pk, np.int64)
+    n_g = len(cen_r)
+    keys = np.zeros(len(perm) * J, np.int64)
+    ii = np.zeros(len(perm) * J, np.int64)
+    gs = np.zeros(G, np.complex128)
+    for k in range(n_pk):
+        cell = peak_cell[k]
+        kr, kd = uc_r[cell], uc_d[cell]
+        q = 0
+        for g in range(n_g):
+            i = kr - cen_r[g] + Lr
+            if i < 0 or i > 2 * Lr:
+                continue
+            for j in range(J):
+                if (cen_d[g] + j - Ld) % nd != kd:
+                    continue
+                for t in range(starts[g], starts[g] + cnt[g]):
+                    keys[q] = perm[t] * J + j
+                    ii[q] = i
+                    q += 1
+        order = np.argsort(keys[:q], kind="mergesort")
+        b = peak_bin[k]
+        total = 0.0
+        best = -1.0
+        best_p = -1
+        for o in range(q):
+            key = keys[order[o]]
+            p, j = key // J, key % J
+            i = ii[order[o]]
+            if filled:
+                acc = 0j
+                for m in range(M):
+                    acc += steer[p, m] * expo[b, m]
+            else:
+                gs[:] = 0
+                for m in range(M):
+                    gs[pos[m]] += steer[p, m] * scale[m]
+                acc = 0j
+                for m in range(G):
+                    acc += gs[m] * expo[b, m]
+            val = coef[p, i, j] * acc
+            pw = val.real * val.real + val.imag * val.imag
+            total += pw
+            if pw > best:
+                best, best_p = pw, p
+        out_path[k] = best_p
+        out_pur[k] = best / total if total > 0 else 1.0
+        out_n[k] = q
+    return out_path, out_pur, out_n
