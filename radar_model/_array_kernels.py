@@ -183,3 +183,84 @@ def truth(uc_r, uc_d, peak_cell, peak_bin, cen_r, cen_d, starts, cnt, perm, coef
         out_pur[k] = best / total if total > 0 else 1.0
         out_n[k] = q
     return out_path, out_pur, out_n
+
+
+@numba.njit(cache=True)
+def cell_sets(cen_r, cen_d, nr, nd, h, w, ring_r, ring_d):
+    """array._frame's cell sets about the groups' nearest cells (cen_r, cen_d): keys of
+    the cells under test (3 x 3), of the signal cells (5 x 5) and of the training-only
+    cells (the CUTs' CFAR rings, offsets ring_r, ring_d, outside the signal cells),
+    each sorted, inside the range gate, Doppler wrapped; and the padded lookup idx
+    ((nr + 2 h) * w,) of row + 1 (signal cells first, then training), its Doppler
+    padding the wrapped copies."""
+    n = nr * nd
+    is_cut = np.zeros(n, np.bool_)
+    is_sig = np.zeros(n, np.bool_)
+    for g in range(len(cen_r)):
+        for dr in range(-2, 3):
+            rr = cen_r[g] + dr
+            if rr < 0 or rr >= nr:
+                continue
+            for dd in range(-2, 3):
+                k = rr * nd + (cen_d[g] + dd) % nd
+                is_sig[k] = True
+                if -1 <= dr <= 1 and -1 <= dd <= 1:
+                    is_cut[k] = True
+    cut = np.flatnonzero(is_cut)
+    in_ring = np.zeros(n, np.bool_)
+    for c in range(len(cut)):
+        r0, d0 = cut[c] // nd, cut[c] % nd
+        for o in range(len(ring_r)):
+            rr = r0 + ring_r[o]
+            if 0 <= rr < nr:
+                in_ring[rr * nd + (d0 + ring_d[o]) % nd] = True
+    sig = np.flatnonzero(is_sig)
+    for k in range(len(sig)):
+        in_ring[sig[k]] = False
+    train = np.flatnonzero(in_ring)
+    idx = np.zeros((nr + 2 * h) * w, np.int64)
+    for k in range(len(sig)):
+        idx[(sig[k] // nd + h) * w + sig[k] % nd + h] = k + 1
+    S = len(sig)
+    for k in range(len(train)):
+        idx[(train[k] // nd + h) * w + train[k] % nd + h] = S + k + 1
+    for r in range(h, h + nr):
+        base = r * w
+        for c in range(h):
+            idx[base + c] = idx[base + nd + c]
+            idx[base + nd + h + c] = idx[base + h + c]
+    return cut, sig, train, idx
+
+
+@numba.njit(cache=True)
+def channels(s, s_norm, along, perp_power, wn):
+    """array._channels: x = s_hat along + sqrt(perp_power) u, u the normals wn (R, M, 2)
+    as complex, projected off s_hat and normalised; wn None-like (shape (R, 0, 2)) for
+    M = 1 (x = s_hat along)."""
+    R, M = s.shape
+    x = np.zeros((R, M), np.complex128)
+    s_hat = np.zeros(M, np.complex128)
+    u = np.zeros(M, np.complex128)
+    for r in range(R):
+        if s_norm[r] == 0:
+            s_hat[:] = 0
+            s_hat[0] = 1.0
+        else:
+            for m in range(M):
+                s_hat[m] = s[r, m] / s_norm[r]
+        for m in range(M):
+            x[r, m] = s_hat[m] * along[r]
+        if M == 1:
+            continue
+        proj = 0j
+        for m in range(M):
+            u[m] = complex(wn[r, m, 0], wn[r, m, 1])
+            proj += s_hat[m].conjugate() * u[m]
+        nrm = 0.0
+        for m in range(M):
+            u[m] -= s_hat[m] * proj
+            nrm += u[m].real * u[m].real + u[m].imag * u[m].imag
+        f = math.sqrt(perp_power[r]) / math.sqrt(nrm)
+        for m in range(M):
+            x[r, m] += u[m] * f
+    return x

@@ -683,6 +683,35 @@ class _Frame(NamedTuple):
     local_max: np.ndarray
 
 
+def _cell_sets(spec: ArraySpec, cen_r, cen_d):
+    """The numpy reference of _array_kernels.cell_sets (and cut_pad, the CFAR rings (C, N)
+    in the padded grid)."""
+    nr, nd = spec.n_range_bins, spec.n_chirps
+    pad = _pad(spec)
+    h, w = pad.h, pad.w
+    cut = _keys_about(cen_r, cen_d, *_D1, nr, nd)
+    sig = _keys_about(cen_r, cen_d, *_D2, nr, nd)
+    cut_pad = (cut // nd + h) * w + cut % nd + h
+    ring = cut_pad[:, None] + pad.ring[None, :]                        # (C, N)
+    mark = np.zeros(pad.n_rows * w, bool)
+    mark[ring] = True
+    m2 = mark.reshape(pad.n_rows, w)
+    core = m2[h:h + nr, h:h + nd]
+    core[:, nd - h:] |= m2[h:h + nr, :h]              # fold the Doppler padding back
+    core[:, :h] |= m2[h:h + nr, nd + h:]
+    in_ring = core.flatten()
+    in_ring[sig] = False
+    train = np.flatnonzero(in_ring)
+    S, T = len(sig), len(train)
+    idx = np.zeros(pad.n_rows * w, np.int64)
+    idx[(sig // nd + h) * w + sig % nd + h] = np.arange(1, S + 1)
+    idx[(train // nd + h) * w + train % nd + h] = np.arange(S + 1, S + T + 1)
+    i2 = idx.reshape(pad.n_rows, w)
+    i2[h:h + nr, :h] = i2[h:h + nr, nd:nd + h]        # the Doppler padding: wrapped copies
+    i2[h:h + nr, nd + h:] = i2[h:h + nr, h:2 * h]
+    return cut, sig, train, idx, cut_pad, ring
+
+
 def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _Frame | None:
     r = np.asarray(range_m, dtype=float)
     vd = np.asarray(doppler_mps, dtype=float)
@@ -723,27 +752,15 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     # 2. the cell sets: cells under test (3 x 3 about each nearest cell), signal cells
     # (5 x 5: the lobes and the CUTs' neighbours, full channels), training-only cells
     # (the CUTs' rings outside the signal cells, power only)
-    cut = _keys_about(cen_r, cen_d, *_D1, nr, nd)
-    sig = _keys_about(cen_r, cen_d, *_D2, nr, nd)
     h, w = pad.h, pad.w
-    cut_pad = (cut // nd + h) * w + cut % nd + h
-    ring = cut_pad[:, None] + pad.ring[None, :]                        # (C, N)
-    mark = np.zeros(pad.n_rows * w, bool)
-    mark[ring] = True
-    m2 = mark.reshape(pad.n_rows, w)
-    core = m2[h:h + nr, h:h + nd]
-    core[:, nd - h:] |= m2[h:h + nr, :h]              # fold the Doppler padding back
-    core[:, :h] |= m2[h:h + nr, nd + h:]
-    in_ring = core.flatten()
-    in_ring[sig] = False
-    train = np.flatnonzero(in_ring)
+    if _USE_KERNELS:
+        cut, sig, train, idx = _kernels().cell_sets(cen_r, cen_d, nr, nd, h, w,
+                                                   *_ring_offsets(spec))
+        cut_pad = (cut // nd + h) * w + cut % nd + h
+        ring = cut_pad[:, None] + pad.ring[None, :]                    # (C, N)
+    else:
+        cut, sig, train, idx, cut_pad, ring = _cell_sets(spec, cen_r, cen_d)
     S, T = len(sig), len(train)
-    idx = np.zeros(pad.n_rows * w, np.int64)
-    idx[(sig // nd + h) * w + sig % nd + h] = np.arange(1, S + 1)
-    idx[(train // nd + h) * w + train % nd + h] = np.arange(S + 1, S + T + 1)
-    i2 = idx.reshape(pad.n_rows, w)
-    i2[h:h + nr, :h] = i2[h:h + nr, nd:nd + h]        # the Doppler padding: wrapped copies
-    i2[h:h + nr, nd + h:] = i2[h:h + nr, h:2 * h]
 
     # 3. the cells' channels: coherent sum of the placements plus noise; NCI power
     M = spec.n_virtual
@@ -794,6 +811,9 @@ def _channels(f: _Frame, rng, rows: np.ndarray) -> np.ndarray:
     direction, uniform on the complement."""
     s, s_norm = f.s[rows], f.s_norm[rows]
     M = s.shape[1]
+    if _USE_KERNELS:
+        wn = rng.standard_normal((len(rows), M, 2)) if M > 1 else np.zeros((len(rows), 1, 2))
+        return _kernels().channels(s, s_norm, f.along[rows], f.perp_power[rows], wn)
     zero = s_norm == 0
     s_hat = s / np.where(zero, 1.0, s_norm)[:, None]
     s_hat[zero, 0] = 1.0
