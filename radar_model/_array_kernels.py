@@ -17,35 +17,35 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath={"contract"})
 def coherent_sum(coef, steer, target, n_sig):
     """(n_sig, M) sum over placements (p, l) of coef[p, l] * steer[p, :] into cell
     target[p, l] - 1 (0: outside the gate, dropped); paths in input order, each path's
     placements in l order (as the CSC product of array._coherent_sum). Real and
-    imaginary parts in separate rows, so the channel loop vectorises."""
+    imaginary parts in separate rows so the channel loop vectorises (fused multiply-adds
+    allowed: rounding-level differences from the numpy reference)."""
     P, L = target.shape
     M = steer.shape[1]
-    sr = np.ascontiguousarray(steer.real)
-    si = np.ascontiguousarray(steer.imag)
-    o_r = np.zeros((n_sig + 1, M))
-    o_i = np.zeros((n_sig + 1, M))
+    st = np.zeros((P, 2, M))
     for p in range(P):
-        a_r = sr[p]
-        a_i = si[p]
+        for m in range(M):
+            st[p, 0, m] = steer[p, m].real
+            st[p, 1, m] = steer[p, m].imag
+    o = np.zeros((n_sig + 1, 2, M))
+    for p in range(P):
         for k in range(L):
             t = target[p, k]
             if t == 0:
                 continue
             c_r, c_i = coef[p, k].real, coef[p, k].imag
-            y_r = o_r[t]
-            y_i = o_i[t]
             for m in range(M):
-                y_r[m] += c_r * a_r[m] - c_i * a_i[m]
-                y_i[m] += c_r * a_i[m] + c_i * a_r[m]
+                a_r, a_i = st[p, 0, m], st[p, 1, m]
+                o[t, 0, m] += c_r * a_r - c_i * a_i
+                o[t, 1, m] += c_r * a_i + c_i * a_r
     out = np.zeros((n_sig, M), np.complex128)
     for t in range(n_sig):
         for m in range(M):
-            out[t, m] = complex(o_r[t + 1, m], o_i[t + 1, m])
+            out[t, m] = complex(o[t + 1, 0, m], o[t + 1, 1, m])
     return out
 
 
@@ -194,8 +194,8 @@ def cell_sets(cen_r, cen_d, nr, nd, h, w, ring_r, ring_d):
     ((nr + 2 h) * w,) of row + 1 (signal cells first, then training), its Doppler
     padding the wrapped copies."""
     n = nr * nd
-    is_cut = np.zeros(n, np.bool_)
-    is_sig = np.zeros(n, np.bool_)
+    flag = np.zeros(n, np.uint8)                      # 1 CUT, 2 signal, 4 ring
+    n_cut = 0
     for g in range(len(cen_r)):
         for dr in range(-2, 3):
             rr = cen_r[g] + dr
@@ -203,21 +203,42 @@ def cell_sets(cen_r, cen_d, nr, nd, h, w, ring_r, ring_d):
                 continue
             for dd in range(-2, 3):
                 k = rr * nd + (cen_d[g] + dd) % nd
-                is_sig[k] = True
                 if -1 <= dr <= 1 and -1 <= dd <= 1:
-                    is_cut[k] = True
-    cut = np.flatnonzero(is_cut)
-    in_ring = np.zeros(n, np.bool_)
-    for c in range(len(cut)):
+                    if not flag[k] & 1:
+                        n_cut += 1
+                    flag[k] |= 3
+                else:
+                    flag[k] |= 2
+    cut = np.zeros(n_cut, np.int64)
+    c = 0
+    for k in range(n):                                # the CUTs in key order
+        if flag[k] & 1:
+            cut[c] = k
+            c += 1
+    for c in range(n_cut):
         r0, d0 = cut[c] // nd, cut[c] % nd
         for o in range(len(ring_r)):
             rr = r0 + ring_r[o]
             if 0 <= rr < nr:
-                in_ring[rr * nd + (d0 + ring_d[o]) % nd] = True
-    sig = np.flatnonzero(is_sig)
-    for k in range(len(sig)):
-        in_ring[sig[k]] = False
-    train = np.flatnonzero(in_ring)
+                flag[rr * nd + (d0 + ring_d[o]) % nd] |= 4
+    n_sig = 0
+    n_train = 0
+    for k in range(n):
+        if flag[k] & 2:
+            n_sig += 1
+        elif flag[k] & 4:
+            n_train += 1
+    sig = np.zeros(n_sig, np.int64)
+    train = np.zeros(n_train, np.int64)
+    a = 0
+    b = 0
+    for k in range(n):
+        if flag[k] & 2:
+            sig[a] = k
+            a += 1
+        elif flag[k] & 4:
+            train[b] = k
+            b += 1
     idx = np.zeros((nr + 2 * h) * w, np.int64)
     for k in range(len(sig)):
         idx[(sig[k] // nd + h) * w + sig[k] % nd + h] = k + 1
@@ -264,3 +285,71 @@ def channels(s, s_norm, along, perp_power, wn):
         for m in range(M):
             x[r, m] += u[m] * f
     return x
+
+
+@numba.njit(cache=True)
+def _lobe_row(delta, n, s_a, c_a, s_pi, e0, m, cm, sm, par, Cr, Ci, out, acc_r, acc_i):
+    """array._lobes for one tone: out[i] (2 lobe + 1,) the window response at offset
+    delta from its nearest bin, seen in bin i - lobe (tables of array._lobe_table);
+    s_a, c_a = sin, cos(pi delta / n), s_pi = sin(pi delta), e0 = exp(j pi delta (n - 1)
+    / n) (numpy computes them, vectorised); acc_r, acc_i scratch of out's length."""
+    n_i = Cr.shape[1]
+    acc_r[:] = 0.0
+    acc_i[:] = 0.0
+    for k in range(len(m)):
+        den = s_a * cm[k] + c_a * sm[k]
+        num = s_pi * par[k]
+        if abs(den) < 1e-12:
+            x = delta + m[k]
+            num = n * math.cos(math.pi * x)
+            den = math.cos(math.pi * x / n)
+        r = num / den
+        for i in range(n_i):
+            acc_r[i] += r * Cr[k, i]
+            acc_i[i] += r * Ci[k, i]
+    for i in range(n_i):
+        out[i] = complex(acc_r[i], acc_i[i]) * e0
+
+
+@numba.njit(cache=True)
+def placement(amp, delta, nn, sin_t, cos_t, tab_r, tab_d, n_tx, n_rx):
+    """array._frame's placement: coef (P, R, D) = amp x range lobe x Doppler lobe (the
+    window responses at the paths' offsets delta (2, P) from their nearest bins on axes
+    of nn = (n_range_bins, n_chirps) cells, tables tab_r, tab_d of array._lobe_table) and
+    steer (P, n_tx n_rx) = a_tx (x) a_rx, a_tx[m] = z^m, z = exp(j 2 pi D sin(dep)) (a_rx
+    likewise), TX-major. The sines and cosines come in (numpy's are vectorised): per
+    path rows 0-1 pi delta / nn, 2-3 (sine only) pi delta, 4-5 pi delta (nn - 1) / nn,
+    6-7 2 pi D sin(dep), 2 pi d sin(arr) (_placement_angles)."""
+    P = len(amp)
+    R = tab_r[4].shape[1]
+    D = tab_d[4].shape[1]
+    coef = np.zeros((P, R, D), np.complex128)
+    steer = np.zeros((P, n_tx * n_rx), np.complex128)
+    wr = np.zeros(R, np.complex128)
+    wd = np.zeros(D, np.complex128)
+    tx = np.zeros(n_tx, np.complex128)
+    rx = np.zeros(n_rx, np.complex128)
+    sc = np.zeros((4, max(R, D)))
+    for p in range(P):
+        _lobe_row(delta[0, p], nn[0], sin_t[0, p], cos_t[0, p], sin_t[2, p],
+                  complex(cos_t[4, p], sin_t[4, p]), tab_r[0], tab_r[1], tab_r[2], tab_r[3],
+                  tab_r[4], tab_r[5], wr, sc[0, :R], sc[1, :R])
+        _lobe_row(delta[1, p], nn[1], sin_t[1, p], cos_t[1, p], sin_t[3, p],
+                  complex(cos_t[5, p], sin_t[5, p]), tab_d[0], tab_d[1], tab_d[2], tab_d[3],
+                  tab_d[4], tab_d[5], wd, sc[2, :D], sc[3, :D])
+        for i in range(R):
+            ai = amp[p] * wr[i]
+            for j in range(D):
+                coef[p, i, j] = ai * wd[j]
+        z = complex(cos_t[6, p], sin_t[6, p])
+        tx[0] = 1.0
+        for k in range(1, n_tx):
+            tx[k] = tx[k - 1] * z
+        z = complex(cos_t[7, p], sin_t[7, p])
+        rx[0] = 1.0
+        for k in range(1, n_rx):
+            rx[k] = rx[k - 1] * z
+        for a in range(n_tx):
+            for b in range(n_rx):
+                steer[p, a * n_rx + b] = tx[a] * rx[b]
+    return coef, steer

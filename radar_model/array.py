@@ -683,6 +683,19 @@ class _Frame(NamedTuple):
     local_max: np.ndarray
 
 
+def _placement(spec: ArraySpec, amp, d_r, d_d, dep, arr):
+    """The numpy reference of _array_kernels.placement: coef (P, R, D), steer (P, M)."""
+    nr, nd = spec.n_range_bins, spec.n_chirps
+    Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
+    if (spec.range_window, Lr) == (spec.doppler_window, Ld):          # both axes in one pass
+        wr, wd = _lobes(spec.range_window, (nr, nd), np.stack([d_r, d_d]), Lr)
+    else:
+        wr = lobe_response(spec.range_window, nr, d_r, Lr)
+        wd = lobe_response(spec.doppler_window, nd, d_d, Ld)
+    coef = amp[:, None, None] * wr[:, :, None] * wd[:, None, :]
+    return coef, _steering(spec, dep, arr)
+
+
 def _cell_sets(spec: ArraySpec, cen_r, cen_d):
     """The numpy reference of _array_kernels.cell_sets (and cut_pad, the CFAR rings (C, N)
     in the padded grid)."""
@@ -740,14 +753,19 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
 
     # 1. placement: per path its lobes' coherent coefficients (P', R, D)
     Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
-    if (spec.range_window, Lr) == (spec.doppler_window, Ld):          # both axes in one pass
-        wr, wd = _lobes(spec.range_window, (nr, nd), np.stack([fr[seen] - kr0, fd[seen] - kd0]),
-                        Lr)
+    if _USE_KERNELS:
+        delta = np.stack([fr[seen] - kr0, fd[seen] - kd0])
+        nn = np.array([float(nr), float(nd)])
+        y = np.concatenate([np.pi * delta / nn[:, None], np.pi * delta,
+                            np.pi * delta * ((nn[:, None] - 1) / nn[:, None]),
+                            2 * np.pi * np.stack([np.sin(dep[seen]) * spec.tx_spacing_wl,
+                                                  np.sin(arr[seen]) * spec.rx_spacing_wl])])
+        coef, steer = _kernels().placement(
+            a[seen], delta, nn, np.sin(y), np.cos(y), _lobe_table(spec.range_window, nr, Lr),
+            _lobe_table(spec.doppler_window, nd, Ld), spec.n_tx, spec.n_rx)
     else:
-        wr = lobe_response(spec.range_window, nr, fr[seen] - kr0, Lr)
-        wd = lobe_response(spec.doppler_window, nd, fd[seen] - kd0, Ld)
-    coef = a[seen][:, None, None] * wr[:, :, None] * wd[:, None, :]
-    steer = _steering(spec, dep[seen], arr[seen])
+        coef, steer = _placement(spec, a[seen], fr[seen] - kr0, fd[seen] - kd0, dep[seen],
+                                 arr[seen])
 
     # 2. the cell sets: cells under test (3 x 3 about each nearest cell), signal cells
     # (5 x 5: the lobes and the CUTs' neighbours, full channels), training-only cells
