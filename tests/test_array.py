@@ -683,3 +683,69 @@ def test_steering_is_the_tx_times_rx_array_response(layout):
     want = np.exp(2j * np.pi * (np.sin(dep)[:, None, None] * m
                                 + np.sin(arr)[:, None, None] * n)).reshape(50, -1)
     np.testing.assert_allclose(_steering(spec, dep, arr), want, rtol=0, atol=1e-13)
+
+
+# -- the compiled kernels (radar_model/_array_kernels.py) against the numpy reference --
+# array._USE_KERNELS = False runs the numpy code the kernels replaced (the reference
+# implementation); on random frames of every REFERENCE_SPECS layout the two agree up to
+# the order of floating-point sums (rtol 1e-9) and exactly on every discrete field, and
+# draw the same random numbers.
+
+KERNEL_FRAMES = [(k % len(REFERENCE_SPECS), 5000 + k, 6000 + k) for k in range(40)]
+
+
+def _both(monkeypatch, fn, spec, rseed, args):
+    import radar_model.array as array_mod
+    out = {}
+    for use in (False, True):
+        monkeypatch.setattr(array_mod, "_USE_KERNELS", use)
+        rng = np.random.default_rng(rseed)
+        out[use] = (fn(spec, rng, *args), rng.random())
+    return out[False], out[True]
+
+
+def _assert_close(want, got, err_msg=""):
+    want, got = np.asarray(want), np.asarray(got)
+    assert want.shape == got.shape and want.dtype == got.dtype, err_msg
+    if want.dtype.kind in "fc":
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=0, err_msg=err_msg)
+    else:
+        np.testing.assert_array_equal(got, want, err_msg=err_msg)
+
+
+@pytest.mark.parametrize("i", range(len(KERNEL_FRAMES)))
+def test_the_kernels_measure_as_the_numpy_reference(monkeypatch, i):
+    row, seed, rseed = KERNEL_FRAMES[i]
+    spec = ArraySpec(**REFERENCE_SPECS[row])
+    args = reference_inputs(spec, seed)
+    (want, want_next), (got, got_next) = _both(monkeypatch, measure_paths, spec, rseed, args)
+    assert len(want) > 0 or i % len(REFERENCE_SPECS) in (6, 8)   # frames with reports
+    assert len(got) == len(want)
+    for name in PEAK_DTYPE.names:
+        _assert_close(want[name], got[name], err_msg=name)
+    assert got_next == want_next                      # the same draws, in the same order
+
+
+@pytest.mark.parametrize("i", range(0, len(KERNEL_FRAMES), 4))
+def test_the_kernels_compute_the_cells_of_the_numpy_reference(monkeypatch, i):
+    row, seed, rseed = KERNEL_FRAMES[i]
+    spec = ArraySpec(**REFERENCE_SPECS[row])
+    args = reference_inputs(spec, seed)
+    (want, _), (got, _) = _both(monkeypatch, range_doppler_cells, spec, rseed, args)
+    for name in ("seen", "pair_key", "pair_path", "index", "cut", "n_train", "cfar",
+                 "local_max", "steer", "pair_coef", "x", "power", "train_sum"):
+        _assert_close(getattr(want, name), getattr(got, name), err_msg=name)
+
+
+@pytest.mark.parametrize("row", range(len(REFERENCE_SPECS)))
+def test_the_kernels_report_noise_cells_as_the_numpy_reference(monkeypatch, row):
+    from radar_model.array import noise_cell_peaks
+    spec = ArraySpec(**REFERENCE_SPECS[row])
+    rng = np.random.default_rng(SEED + row)
+    kr = rng.integers(0, spec.n_range_bins, 1000)
+    kd = rng.integers(0, spec.n_chirps, 1000)
+    (want, _), (got, _) = _both(monkeypatch, lambda s, g: noise_cell_peaks(s, g, kr, kd), spec,
+                                7000 + row, ())
+    assert len(got) == len(want) > 0
+    for name in PEAK_DTYPE.names:
+        _assert_close(want[name], got[name], err_msg=name)
