@@ -895,8 +895,9 @@ def _angle_peaks(spec: ArraySpec, bp: np.ndarray, nbp: np.ndarray, bn: np.ndarra
     F = spec.angle_fft_size
     b_signed, in_fov, _ = _angle_bins(spec)
     if _USE_KERNELS:
-        rows, pk_bin, d_a, lvert = _kernels().angle_peaks(
-            bp, nbp, bn, in_fov, -math.log(spec.pfa), spec.max_peaks_per_cell)
+        rows, pk_bin, d_a, lvert = _kernels().angle_peaks(   # contiguous: one compilation
+            np.ascontiguousarray(bp), np.ascontiguousarray(nbp), bn, in_fov,
+            -math.log(spec.pfa), spec.max_peaks_per_cell)
         return _angle_tail(spec, rows, pk_bin, d_a, lvert)
     nb_max = nbp.max(axis=1)
     upk = np.where((nbp > _roll(nbp, 1)) & (nbp >= _roll(nbp, -1)), nbp, 0.0)
