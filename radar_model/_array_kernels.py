@@ -50,19 +50,6 @@ def coherent_sum(coef, steer, target, n_sig):
 
 
 @numba.njit(cache=True)
-def ring_sums(power_pad, idx, ring):
-    """(C,) per cell under test the sum of power_pad[idx[ring[c, :]]] (power_pad[0] = 0)."""
-    C, N = ring.shape
-    out = np.zeros(C)
-    for c in range(C):
-        acc = 0.0
-        for n in range(N):
-            acc += power_pad[idx[ring[c, n]]]
-        out[c] = acc
-    return out
-
-
-@numba.njit(cache=True)
 def angle_peaks(bp, nbp, bn, in_fov, log_pfa_neg, K):
     """array._angle_peaks' candidate mask and top-K selection, then its parabolas:
     returns (rows, bins, offset d_a, log power at the vertex) of the up to K peaks per
@@ -353,3 +340,45 @@ def placement(amp, delta, nn, sin_t, cos_t, tab_r, tab_d, n_tx, n_rx):
             for b in range(n_rx):
                 steer[p, a * n_rx + b] = tx[a] * rx[b]
     return coef, steer
+
+
+@numba.njit(cache=True)
+def cells_power(s, z, g_perp, g_train, sigma2, scale, idx, cut_pad, ring, d1):
+    """array._frame's stages 2-3 after the coherent sum (module docstring of array.py):
+    per signal cell |s|, along = |s| + n1 (n1 = scale (z0 + j z1)) and the power
+    |along|^2 + sigma2 g_perp, the training cells' sigma2 g_train; per cell under test
+    (padded keys cut_pad) the CFAR ring's power sum (flat offsets ring), its own power
+    and the largest power of its 3 x 3 (offsets d1; -inf outside the gate)."""
+    S, M = s.shape
+    T = len(g_train)
+    s_norm = np.zeros(S)
+    along = np.zeros(S, np.complex128)
+    power = np.zeros(S + T + 1)                        # row + 1 (0: not computed)
+    for r in range(S):
+        acc = 0.0
+        for m in range(M):
+            acc += s[r, m].real * s[r, m].real + s[r, m].imag * s[r, m].imag
+        s_norm[r] = math.sqrt(acc)
+        a_r = s_norm[r] + scale * z[r, 0]
+        a_i = scale * z[r, 1]
+        along[r] = complex(a_r, a_i)
+        power[r + 1] = a_r * a_r + a_i * a_i + sigma2 * g_perp[r]
+    for r in range(T):
+        power[S + 1 + r] = sigma2 * g_train[r]
+    C = len(cut_pad)
+    t_sum = np.zeros(C)
+    p_cut = np.zeros(C)
+    nb_max = np.zeros(C)
+    for c in range(C):
+        acc = 0.0
+        for n in range(len(ring)):
+            acc += power[idx[cut_pad[c] + ring[n]]]
+        t_sum[c] = acc
+        p_cut[c] = power[idx[cut_pad[c]]]
+        mx = -np.inf
+        for n in range(len(d1)):
+            i = idx[cut_pad[c] + d1[n]]
+            if i > 0 and power[i] > mx:
+                mx = power[i]
+        nb_max[c] = mx
+    return s_norm, along, power[1:], t_sum, p_cut, nb_max

@@ -775,7 +775,6 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
         cut, sig, train, idx = _kernels().cell_sets(cen_r, cen_d, nr, nd, h, w,
                                                    *_ring_offsets(spec))
         cut_pad = (cut // nd + h) * w + cut % nd + h
-        ring = cut_pad[:, None] + pad.ring[None, :]                    # (C, N)
     else:
         cut, sig, train, idx, cut_pad, ring = _cell_sets(spec, cen_r, cen_d)
     S, T = len(sig), len(train)
@@ -789,33 +788,35 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     # the noise by projection (module docstring, 2.): per signal cell the noise n1 along
     # s / |s| and the power of the rest, sigma^2 Gamma(M - 1); the channels themselves
     # only for the cells that are beamformed (_channels)
-    s_norm = np.sqrt(np.sum(s.real ** 2 + s.imag ** 2, axis=1))
     z = rng.standard_normal((S, 2))
     scale = math.sqrt(sigma2 / 2)
-    n1 = scale * z[:, 0] + 1j * (scale * z[:, 1])
     g_perp = rng.gamma(M - 1, 1.0, S) if M > 1 else np.zeros(S)
-    along = s_norm + n1
-    power = np.concatenate([along.real ** 2 + along.imag ** 2 + sigma2 * g_perp,
-                            sigma2 * rng.gamma(M, 1.0, T)])
-
-    # 4. CA-CFAR (and the 3 x 3 maximum of P, for RDCells), on the cells under test
-    if _USE_KERNELS:
-        t_sum = _kernels().ring_sums(np.concatenate([[0.0], power]), idx, ring)
-    else:
-        t_sum = np.concatenate([[0.0], power])[idx[ring]].sum(axis=1)
+    g_train = rng.gamma(M, 1.0, T)
     n_tr = pad.n_ring_row[cut // nd]
     n_full = len(pad.ring)
     alpha = np.full(len(cut), cfar_alpha(n_full, M, spec.pfa))
     edge = np.flatnonzero(n_tr != n_full)             # CUTs whose ring leaves the gate
     if len(edge):
         alpha[edge] = [cfar_alpha(int(n), M, spec.pfa) for n in n_tr[edge]]
-    p_cut = power[idx[cut_pad] - 1]
-    nb_p = np.concatenate([[-np.inf], power])[idx[cut_pad[:, None] + pad.d1[None, :]]]
+    if _USE_KERNELS:
+        s_norm, along, power, t_sum, p_cut, nb_max = _kernels().cells_power(
+            s, z, g_perp, g_train, sigma2, scale, idx, cut_pad, pad.ring, pad.d1)
+    else:
+        s_norm = np.sqrt(np.sum(s.real ** 2 + s.imag ** 2, axis=1))
+        n1 = scale * z[:, 0] + 1j * (scale * z[:, 1])
+        along = s_norm + n1
+        power = np.concatenate([along.real ** 2 + along.imag ** 2 + sigma2 * g_perp,
+                                sigma2 * g_train])
+        # 4. CA-CFAR (and the 3 x 3 maximum of P, for RDCells), on the cells under test
+        t_sum = np.concatenate([[0.0], power])[idx[ring]].sum(axis=1)
+        p_cut = power[idx[cut_pad] - 1]
+        nb_max = np.concatenate([[-np.inf], power])[
+            idx[cut_pad[:, None] + pad.d1[None, :]]].max(axis=1)
     return _Frame(seen=seen, perm=perm, coef=coef, steer=steer, starts=starts, cnt=cnt,
                   cen=cen, sig=sig, train=train, idx=idx, s=s, s_norm=s_norm, along=along,
                   perp_power=sigma2 * g_perp, power=power, cut=cut,
                   cut_pad=cut_pad, t_sum=t_sum, n_tr=n_tr,
-                  cfar=p_cut > alpha * t_sum / n_tr, local_max=p_cut >= nb_p.max(axis=1))
+                  cfar=p_cut > alpha * t_sum / n_tr, local_max=p_cut >= nb_max)
 
 
 def _channels(f: _Frame, rng, rows: np.ndarray) -> np.ndarray:
