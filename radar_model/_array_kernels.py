@@ -274,7 +274,7 @@ def channels(s, s_norm, along, perp_power, wn):
     return x
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _lobe_row(delta, n, s_a, c_a, s_pi, e0, m, cm, sm, par, Cr, Ci, out, acc_r, acc_i):
     """array._lobes for one tone: out[i] (2 lobe + 1,) the window response at offset
     delta from its nearest bin, seen in bin i - lobe (tables of array._lobe_table);
