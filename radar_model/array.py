@@ -77,6 +77,18 @@ import scipy.special
 
 from .constants import SPEED_OF_LIGHT_MPS
 
+#: The hot loops as compiled kernels (radar_model/_array_kernels.py, numba); False: the
+#: numpy reference implementation they are tested equal to (tests/test_array.py).
+_USE_KERNELS = True
+
+
+@functools.cache
+def _kernels():
+    """radar_model._array_kernels, imported on the first array frame (numba's import
+    costs a fraction of a second; the points mode never pays it)."""
+    from . import _array_kernels
+    return _array_kernels
+
 #: Windows by name: cosine-sum coefficients a_k of w[n] = sum_k (-1)^k a_k cos(2 pi k n / N)
 #: (periodic, "DFT-even", as scipy.signal.get_window(name, N) builds them), so their DTFT
 #: is a sum of shifted Dirichlet kernels (window_response).
@@ -487,6 +499,15 @@ def _grid(spec: ArraySpec):
 
 
 @functools.lru_cache(maxsize=16)
+def _grid_map(spec: ArraySpec) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) virtual-grid element of each channel and 1 / (channels on that element):
+    _grid's to_grid as a channel loop (channels added in order, as its layers)."""
+    pos = (np.arange(spec.n_tx)[:, None] * spec.tx_step + np.arange(spec.n_rx)[None, :]).ravel()
+    count = np.bincount(pos, minlength=spec.grid_size).astype(float)
+    return _frozen(pos.astype(np.int64)), _frozen(1.0 / count[pos])
+
+
+@functools.lru_cache(maxsize=16)
 def _ring_offsets(spec: ArraySpec) -> tuple[np.ndarray, np.ndarray]:
     o = spec.cfar_guard + spec.cfar_train
     dr, dd = np.meshgrid(np.arange(-o, o + 1), np.arange(-o, o + 1), indexing="ij")
@@ -617,6 +638,8 @@ def _coherent_sum(coef, steer, target, n_sig, lobe_wraps: bool) -> np.ndarray:
     (CSC needs no sort): each cell adds its paths one after another in input order, as
     the (cell, path) COO -> CSR matrix it replaces did (a lobe that wraps onto itself
     in Doppler, few chirps, sums its two placements first, as COO duplicates were)."""
+    if _USE_KERNELS and not lobe_wraps:
+        return _kernels().coherent_sum(coef, steer, target, n_sig)
     P, L = target.shape
     place = scipy.sparse.csc_matrix((coef.ravel(), target.ravel().astype(np.int32),
                                      np.arange(0, P * L + 1, L, dtype=np.int32)),
@@ -660,6 +683,48 @@ class _Frame(NamedTuple):
     local_max: np.ndarray
 
 
+def _placement(spec: ArraySpec, amp, d_r, d_d, dep, arr):
+    """The numpy reference of _array_kernels.placement: coef (P, R, D), steer (P, M)."""
+    nr, nd = spec.n_range_bins, spec.n_chirps
+    Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
+    if (spec.range_window, Lr) == (spec.doppler_window, Ld):          # both axes in one pass
+        wr, wd = _lobes(spec.range_window, (nr, nd), np.stack([d_r, d_d]), Lr)
+    else:
+        wr = lobe_response(spec.range_window, nr, d_r, Lr)
+        wd = lobe_response(spec.doppler_window, nd, d_d, Ld)
+    coef = amp[:, None, None] * wr[:, :, None] * wd[:, None, :]
+    return coef, _steering(spec, dep, arr)
+
+
+def _cell_sets(spec: ArraySpec, cen_r, cen_d):
+    """The numpy reference of _array_kernels.cell_sets (and cut_pad, the CFAR rings (C, N)
+    in the padded grid)."""
+    nr, nd = spec.n_range_bins, spec.n_chirps
+    pad = _pad(spec)
+    h, w = pad.h, pad.w
+    cut = _keys_about(cen_r, cen_d, *_D1, nr, nd)
+    sig = _keys_about(cen_r, cen_d, *_D2, nr, nd)
+    cut_pad = (cut // nd + h) * w + cut % nd + h
+    ring = cut_pad[:, None] + pad.ring[None, :]                        # (C, N)
+    mark = np.zeros(pad.n_rows * w, bool)
+    mark[ring] = True
+    m2 = mark.reshape(pad.n_rows, w)
+    core = m2[h:h + nr, h:h + nd]
+    core[:, nd - h:] |= m2[h:h + nr, :h]              # fold the Doppler padding back
+    core[:, :h] |= m2[h:h + nr, nd + h:]
+    in_ring = core.flatten()
+    in_ring[sig] = False
+    train = np.flatnonzero(in_ring)
+    S, T = len(sig), len(train)
+    idx = np.zeros(pad.n_rows * w, np.int64)
+    idx[(sig // nd + h) * w + sig % nd + h] = np.arange(1, S + 1)
+    idx[(train // nd + h) * w + train % nd + h] = np.arange(S + 1, S + T + 1)
+    i2 = idx.reshape(pad.n_rows, w)
+    i2[h:h + nr, :h] = i2[h:h + nr, nd:nd + h]        # the Doppler padding: wrapped copies
+    i2[h:h + nr, nd + h:] = i2[h:h + nr, h:2 * h]
+    return cut, sig, train, idx, cut_pad, ring
+
+
 def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _Frame | None:
     r = np.asarray(range_m, dtype=float)
     vd = np.asarray(doppler_mps, dtype=float)
@@ -688,39 +753,31 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
 
     # 1. placement: per path its lobes' coherent coefficients (P', R, D)
     Lr, Ld = LOBE_BINS[spec.range_window], LOBE_BINS[spec.doppler_window]
-    if (spec.range_window, Lr) == (spec.doppler_window, Ld):          # both axes in one pass
-        wr, wd = _lobes(spec.range_window, (nr, nd), np.stack([fr[seen] - kr0, fd[seen] - kd0]),
-                        Lr)
+    if _USE_KERNELS:
+        delta = np.stack([fr[seen] - kr0, fd[seen] - kd0])
+        nn = np.array([float(nr), float(nd)])
+        y = np.concatenate([np.pi * delta / nn[:, None], np.pi * delta,
+                            np.pi * delta * ((nn[:, None] - 1) / nn[:, None]),
+                            2 * np.pi * np.stack([np.sin(dep[seen]) * spec.tx_spacing_wl,
+                                                  np.sin(arr[seen]) * spec.rx_spacing_wl])])
+        coef, steer = _kernels().placement(
+            a[seen], delta, nn, np.sin(y), np.cos(y), _lobe_table(spec.range_window, nr, Lr),
+            _lobe_table(spec.doppler_window, nd, Ld), spec.n_tx, spec.n_rx)
     else:
-        wr = lobe_response(spec.range_window, nr, fr[seen] - kr0, Lr)
-        wd = lobe_response(spec.doppler_window, nd, fd[seen] - kd0, Ld)
-    coef = a[seen][:, None, None] * wr[:, :, None] * wd[:, None, :]
-    steer = _steering(spec, dep[seen], arr[seen])
+        coef, steer = _placement(spec, a[seen], fr[seen] - kr0, fd[seen] - kd0, dep[seen],
+                                 arr[seen])
 
     # 2. the cell sets: cells under test (3 x 3 about each nearest cell), signal cells
     # (5 x 5: the lobes and the CUTs' neighbours, full channels), training-only cells
     # (the CUTs' rings outside the signal cells, power only)
-    cut = _keys_about(cen_r, cen_d, *_D1, nr, nd)
-    sig = _keys_about(cen_r, cen_d, *_D2, nr, nd)
     h, w = pad.h, pad.w
-    cut_pad = (cut // nd + h) * w + cut % nd + h
-    ring = cut_pad[:, None] + pad.ring[None, :]                        # (C, N)
-    mark = np.zeros(pad.n_rows * w, bool)
-    mark[ring] = True
-    m2 = mark.reshape(pad.n_rows, w)
-    core = m2[h:h + nr, h:h + nd]
-    core[:, nd - h:] |= m2[h:h + nr, :h]              # fold the Doppler padding back
-    core[:, :h] |= m2[h:h + nr, nd + h:]
-    in_ring = core.flatten()
-    in_ring[sig] = False
-    train = np.flatnonzero(in_ring)
+    if _USE_KERNELS:
+        cut, sig, train, idx = _kernels().cell_sets(cen_r, cen_d, nr, nd, h, w,
+                                                   *_ring_offsets(spec))
+        cut_pad = (cut // nd + h) * w + cut % nd + h
+    else:
+        cut, sig, train, idx, cut_pad, ring = _cell_sets(spec, cen_r, cen_d)
     S, T = len(sig), len(train)
-    idx = np.zeros(pad.n_rows * w, np.int64)
-    idx[(sig // nd + h) * w + sig % nd + h] = np.arange(1, S + 1)
-    idx[(train // nd + h) * w + train % nd + h] = np.arange(S + 1, S + T + 1)
-    i2 = idx.reshape(pad.n_rows, w)
-    i2[h:h + nr, :h] = i2[h:h + nr, nd:nd + h]        # the Doppler padding: wrapped copies
-    i2[h:h + nr, nd + h:] = i2[h:h + nr, h:2 * h]
 
     # 3. the cells' channels: coherent sum of the placements plus noise; NCI power
     M = spec.n_virtual
@@ -731,30 +788,35 @@ def _frame(spec: ArraySpec, rng, range_m, doppler_mps, az_dep, az_arr, amp) -> _
     # the noise by projection (module docstring, 2.): per signal cell the noise n1 along
     # s / |s| and the power of the rest, sigma^2 Gamma(M - 1); the channels themselves
     # only for the cells that are beamformed (_channels)
-    s_norm = np.sqrt(np.sum(s.real ** 2 + s.imag ** 2, axis=1))
     z = rng.standard_normal((S, 2))
     scale = math.sqrt(sigma2 / 2)
-    n1 = scale * z[:, 0] + 1j * (scale * z[:, 1])
     g_perp = rng.gamma(M - 1, 1.0, S) if M > 1 else np.zeros(S)
-    along = s_norm + n1
-    power = np.concatenate([along.real ** 2 + along.imag ** 2 + sigma2 * g_perp,
-                            sigma2 * rng.gamma(M, 1.0, T)])
-
-    # 4. CA-CFAR (and the 3 x 3 maximum of P, for RDCells), on the cells under test
-    t_sum = np.concatenate([[0.0], power])[idx[ring]].sum(axis=1)
+    g_train = rng.gamma(M, 1.0, T)
     n_tr = pad.n_ring_row[cut // nd]
     n_full = len(pad.ring)
     alpha = np.full(len(cut), cfar_alpha(n_full, M, spec.pfa))
     edge = np.flatnonzero(n_tr != n_full)             # CUTs whose ring leaves the gate
     if len(edge):
         alpha[edge] = [cfar_alpha(int(n), M, spec.pfa) for n in n_tr[edge]]
-    p_cut = power[idx[cut_pad] - 1]
-    nb_p = np.concatenate([[-np.inf], power])[idx[cut_pad[:, None] + pad.d1[None, :]]]
+    if _USE_KERNELS:
+        s_norm, along, power, t_sum, p_cut, nb_max = _kernels().cells_power(
+            s, z, g_perp, g_train, sigma2, scale, idx, cut_pad, pad.ring, pad.d1)
+    else:
+        s_norm = np.sqrt(np.sum(s.real ** 2 + s.imag ** 2, axis=1))
+        n1 = scale * z[:, 0] + 1j * (scale * z[:, 1])
+        along = s_norm + n1
+        power = np.concatenate([along.real ** 2 + along.imag ** 2 + sigma2 * g_perp,
+                                sigma2 * g_train])
+        # 4. CA-CFAR (and the 3 x 3 maximum of P, for RDCells), on the cells under test
+        t_sum = np.concatenate([[0.0], power])[idx[ring]].sum(axis=1)
+        p_cut = power[idx[cut_pad] - 1]
+        nb_max = np.concatenate([[-np.inf], power])[
+            idx[cut_pad[:, None] + pad.d1[None, :]]].max(axis=1)
     return _Frame(seen=seen, perm=perm, coef=coef, steer=steer, starts=starts, cnt=cnt,
                   cen=cen, sig=sig, train=train, idx=idx, s=s, s_norm=s_norm, along=along,
                   perp_power=sigma2 * g_perp, power=power, cut=cut,
                   cut_pad=cut_pad, t_sum=t_sum, n_tr=n_tr,
-                  cfar=p_cut > alpha * t_sum / n_tr, local_max=p_cut >= nb_p.max(axis=1))
+                  cfar=p_cut > alpha * t_sum / n_tr, local_max=p_cut >= nb_max)
 
 
 def _channels(f: _Frame, rng, rows: np.ndarray) -> np.ndarray:
@@ -768,6 +830,9 @@ def _channels(f: _Frame, rng, rows: np.ndarray) -> np.ndarray:
     direction, uniform on the complement."""
     s, s_norm = f.s[rows], f.s_norm[rows]
     M = s.shape[1]
+    if _USE_KERNELS:
+        wn = rng.standard_normal((len(rows), M, 2)) if M > 1 else np.zeros((len(rows), 1, 2))
+        return _kernels().channels(s, s_norm, f.along[rows], f.perp_power[rows], wn)
     zero = s_norm == 0
     s_hat = s / np.where(zero, 1.0, s_norm)[:, None]
     s_hat[zero, 0] = 1.0
@@ -830,6 +895,11 @@ def _angle_peaks(spec: ArraySpec, bp: np.ndarray, nbp: np.ndarray, bn: np.ndarra
     in 5 % of the frames). Two targets two cells apart at other angles both stay."""
     F = spec.angle_fft_size
     b_signed, in_fov, _ = _angle_bins(spec)
+    if _USE_KERNELS:
+        rows, pk_bin, d_a, lvert = _kernels().angle_peaks(   # contiguous: one compilation
+            np.ascontiguousarray(bp), np.ascontiguousarray(nbp), bn, in_fov,
+            -math.log(spec.pfa), spec.max_peaks_per_cell)
+        return _angle_tail(spec, rows, pk_bin, d_a, lvert)
     nb_max = nbp.max(axis=1)
     upk = np.where((nbp > _roll(nbp, 1)) & (nbp >= _roll(nbp, -1)), nbp, 0.0)
     upk[:, 4, :] = 0.0
@@ -847,6 +917,13 @@ def _angle_peaks(spec: ArraySpec, bp: np.ndarray, nbp: np.ndarray, bn: np.ndarra
     lb = np.log(bp[rows, pk_bin])
     lc = np.log(bp[rows, (pk_bin + 1) % F])
     d_a, lvert = _parabolic(la, lb, lc)
+    return _angle_tail(spec, rows, pk_bin, d_a, lvert)
+
+
+def _angle_tail(spec: ArraySpec, rows, pk_bin, d_a, lvert):
+    """_angle_peaks' last step: sin(az) of the interpolated peaks, those inside the FOV."""
+    F = spec.angle_fft_size
+    b_signed = _angle_bins(spec)[0]
     u = (b_signed[pk_bin] + d_a) / (F * spec.rx_spacing_wl)
     good = (np.abs(u) <= 1) & (np.abs(np.arcsin(np.clip(u, -1, 1))) <= spec.azimuth_fov_rad / 2)
     return rows[good], pk_bin[good], u[good], lvert[good]
@@ -973,6 +1050,14 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     uc = rows[_first_of_runs(rows)]                                    # rows is sorted
     rows_c = np.cumsum(_first_of_runs(rows)) - 1                       # row -> its uc
     cen_r, cen_d = f.cen // nd, f.cen % nd
+    if _USE_KERNELS:
+        pos, scale = _grid_map(spec)
+        t_path, purity, n_pairs = _kernels().truth(
+            dkr[uc], dkd[uc], rows_c, pk_bin, cen_r, cen_d, f.starts, f.cnt, f.perm, f.coef,
+            f.steer, pos, scale, spec.grid_size == spec.n_virtual, expo_bin, Lr, Ld, nd,
+            len(f.seen))
+        return _peaks_out(spec, f, rows, dkr, dkd, d_r, d_d, u, lvert, bn,
+                          f.seen[t_path], purity, n_pairs)
     i_off = dkr[uc][:, None] - cen_r[None, :] + Lr                     # (D', G)
     j = np.arange(2 * Ld + 1)
     hit = ((i_off >= 0) & (i_off <= 2 * Lr))[:, :, None] & (
@@ -1002,14 +1087,21 @@ def measure_paths(spec: ArraySpec, rng: np.random.Generator, range_m, doppler_mp
     first = np.flatnonzero(is_best)
     first = first[_first_of_runs(peak_of[first])]
 
+    return _peaks_out(spec, f, rows, dkr, dkd, d_r, d_d, u, lvert, bn,
+                      f.seen[q_path[pair_of[first]]],
+                      np.where(total > 0, best / np.where(total > 0, total, 1.0), 1.0), cnt)
+
+
+def _peaks_out(spec, f, rows, dkr, dkd, d_r, d_d, u, lvert, bn, path, purity, n_paths):
+    nd = spec.n_chirps
     out = np.zeros(len(rows), PEAK_DTYPE)
     out["range"] = (dkr[rows] + d_r[rows]) * spec.range_res_m
     dop = (dkd[rows] + d_d[rows] + nd / 2) % nd - nd / 2
     out["v_d"] = dop * spec.doppler_res_mps
     out["azimuth"] = np.arcsin(u)
     out["snr_db"] = 10 * (lvert - np.log(bn[rows])) / math.log(10)
-    out["path"] = f.seen[q_path[pair_of[first]]]
-    out["purity"] = np.where(total > 0, best / np.where(total > 0, total, 1.0), 1.0)
-    out["n_paths"] = cnt
+    out["path"] = path
+    out["purity"] = purity
+    out["n_paths"] = n_paths
     out["range_bin"], out["doppler_bin"] = dkr[rows], dkd[rows]
     return out
