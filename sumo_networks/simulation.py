@@ -9,14 +9,11 @@ states carry the box centre.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import re
 import shutil
-import signal
 import tempfile
-import threading
 from pathlib import Path
 
 import libsumo
@@ -67,28 +64,6 @@ def front_to_center(x_front, y_front, heading, length):
     return (np.asarray(x_front) - half * np.cos(heading),
             np.asarray(y_front) - half * np.sin(heading))
 
-
-
-@contextlib.contextmanager
-def _sigint_held():
-    """Hold a Ctrl-C (SIGINT) that arrives while SUMO loads, then deliver it to Python.
-
-    Found in the suite under load: a SIGINT sent while libsumo.start was loading was
-    lost (the run went on to its end, or past the test's 120 s), as if SUMO's loader
-    handled it; with SIGINT blocked in the meantime and Python's handler put back
-    after, the pending signal raises KeyboardInterrupt as soon as the load returns.
-    Only in the main thread (signal handlers can only be set there)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    handler = signal.getsignal(signal.SIGINT)
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        if handler is not None:
-            signal.signal(signal.SIGINT, handler)   # re-installs it at the C level too
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 class SimulationError(RuntimeError):
     """SUMO could not be started or stepped."""
@@ -163,8 +138,7 @@ class Simulation:
         ]
         os.environ.setdefault("SUMO_HOME", str(sumo_home()))
         try:
-            with _sigint_held():
-                libsumo.start(args)
+            libsumo.start(args)
         except Exception as exc:  # libsumo raises its own TraCIException/FatalTraCIError
             if libsumo.simulation.isLoaded():   # a failed load stays loaded: close it, or
                 libsumo.close()                 # every later start in the process fails

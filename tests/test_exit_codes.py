@@ -118,21 +118,3 @@ def test_a_plugins_sys_exit_is_a_crash_of_the_run_never_the_commands_exit_status
     assert r.returncode == cli.EXIT_BAD_INPUT, r.stderr
     assert "cannot be loaded: importing it called sys.exit(0)" in r.stderr
     assert r.stderr.strip().count("\n") == 0 and not (tmp_path / "o").exists()
-
-
-def test_a_ctrl_c_while_sumo_loads_is_held_and_then_delivered():
-    """simulation._sigint_held around libsumo.start: a loader that replaces the SIGINT
-    handler (here with SIG_IGN, as a C library may) cannot swallow a Ctrl-C that arrives
-    meanwhile; Python's handler is back after, and the held signal raises then."""
-    from sumo_networks.simulation import _sigint_held
-
-    before = signal.getsignal(signal.SIGINT)
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            with _sigint_held():
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.05)
-        assert signal.getsignal(signal.SIGINT) is before
-    finally:
-        signal.signal(signal.SIGINT, before)
