@@ -250,6 +250,14 @@ class RadarSpec:
         if self.snr_ref_db is None:
             object.__setattr__(self, "snr_ref_db", array_reference_snr_db(self))
 
+    def with_measurement(self, measurement: str) -> "RadarSpec":
+        """This spec measuring with ``measurement``, the mode-dependent fields
+        (snr_ref_db, antenna_pattern, road_lobing) re-resolved for it. (Found in
+        review: dataclasses.replace(spec, measurement="array") keeps the points mode's
+        resolved 40 dB, no pattern and no lobing.)"""
+        return dataclasses.replace(self, measurement=measurement, snr_ref_db=None,
+                                   antenna_pattern=None, road_lobing=None)
+
     def array_spec(self):
         """The radar_model.array.ArraySpec of measurement "array": the [radar.array]
         layout with this spec's carrier, range and Doppler resolution, range gate, field

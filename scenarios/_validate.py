@@ -52,7 +52,6 @@ PUBLIC_SCENARIO = "public-dense"
 BINS = tuple(f"{a}-{b}" for a, b in zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:]))
 #: The RadarSpec fields whose default depends on the measurement mode (None: resolved
 #: again by RadarSpec.__post_init__ for the new mode).
-MODE_DEPENDENT = ("snr_ref_db", "antenna_pattern", "road_lobing")
 
 #: Section 3.2.4's sentence on Fig. 13(a), quoted in validation.md.
 ENTRANCE_EXIT_QUOTE = (
@@ -80,11 +79,9 @@ def library(only: str | None = None, folder: Path = HERE) -> list[Path]:
 
 def with_measurement(scn: Scenario, measurement: str) -> Scenario:
     """``scn`` with its radar measuring in ``measurement`` ("points" or "array") and the
-    mode-dependent defaults (MODE_DEPENDENT) resolved again for that mode:
-    dataclasses.replace runs RadarSpec.__post_init__, which resolves None per mode."""
-    spec = dataclasses.replace(scn.radar_spec, measurement=measurement,
-                               **{k: None for k in MODE_DEPENDENT})
-    return dataclasses.replace(scn, radar_spec=spec)
+    mode-dependent defaults (snr_ref_db, antenna_pattern, road_lobing) resolved again
+    for that mode (RadarSpec.with_measurement)."""
+    return dataclasses.replace(scn, radar_spec=scn.radar_spec.with_measurement(measurement))
 
 
 def run_all(out: Path, modes=MODES, only: str | None = None,

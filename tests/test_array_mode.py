@@ -262,3 +262,12 @@ def test_the_array_modes_figures_are_the_asn850_sheets():
     assert ARRAY.polarization == ds.polarization
     assert a.grid_size * a.rx_spacing_wl == pytest.approx(ds.aperture_wl, rel=1e-12)
     assert ds.carrier_hz == 76.5e9 and ARRAY.carrier_hz == 77e9
+
+
+def test_switching_the_mode_re_resolves_its_defaults():
+    pts = RadarSpec()
+    assert pts.with_measurement("array") == ARRAY
+    assert ARRAY.with_measurement("points") == pts
+    # what dataclasses.replace does instead: the points mode's resolved values stay
+    kept = replace(pts, measurement="array")
+    assert kept.snr_ref_db == 40.0 and not kept.antenna_pattern
