@@ -59,7 +59,7 @@ from .constants import (C4PI_DB, CELL_KEY_BITS, CLUTTER_EXCESS_DB, CLUTTER_MAX_S
                         MAX_YAW_OFF_ROAD_RAD, OCCLUDED_BELOW, POWER_FLOOR, SPEED_OF_LIGHT_MPS,
                         WALL_CLEARANCE_M)
 from .paths import mirror_vectors, specular_points
-from .scene import aspect_gain, scattering_centres, segments_blocked
+from .scene import aspect_gain, occluder_boxes, scattering_centres, segments_blocked
 from .spec import RadarPose, RadarSpec
 from .surface import Facets, build_facets
 
@@ -323,9 +323,13 @@ class Radar:
         in one test (R-P, R-Q, Q-P). Bounces is None without multipath."""
         spec = self.spec
         R = self.xyz
-        P, owner, rcs, vel, face = scattering_centres(vehicles, R)
+        P, owner, rcs, vel, face = scattering_centres(vehicles, R, spec.vehicle_templates)
+        boxes = occluder_boxes(vehicles, spec.vehicle_templates)
         Rb = np.broadcast_to(R, P.shape)
         found = None
+        # a leg that ends at a centre may cross its own vehicle's boxes (a template's
+        # centre may sit inside the envelope; its face's aspect gain decides whether
+        # the vehicle's own body faces the leg); a leg to a wall may not
         if (2 in spec.orders or 3 in spec.orders) and len(P):
             s_p, _ = geometry.tunnel_to_road(self.tunnel, P[:, 0], P[:, 1])
             found = self._specular(R, P, self.facets, s_p, self.station,
@@ -334,12 +338,13 @@ class Radar:
             K = len(ip)
             a = np.concatenate([Rb, np.broadcast_to(R, q.shape), q])
             b = np.concatenate([P, q, P[ip]])
-            by_vehicle = segments_blocked(a, b, vehicles)
+            skip = np.concatenate([owner, np.full(K, -1), owner[ip]])
+            by_vehicle = segments_blocked(a, b, boxes, skip=skip)
             blocked = by_vehicle | self._tunnel_blocked(a, b)
             direct_blocked, direct_by_vehicle = blocked[:len(P)], by_vehicle[:len(P)]
             clear = ~blocked[len(P):len(P) + K] & ~blocked[len(P) + K:]
         else:
-            direct_by_vehicle = segments_blocked(Rb, P, vehicles)
+            direct_by_vehicle = segments_blocked(Rb, P, boxes, skip=owner)
             direct_blocked = direct_by_vehicle | self._tunnel_blocked(Rb, P)
         rp = np.linalg.norm(P - R, axis=1)
         u = (P - R) / rp[:, None]

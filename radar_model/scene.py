@@ -47,13 +47,16 @@ def _template(length_m: float, height_m: float) -> np.ndarray:
     return tpl
 
 
-def scattering_centres(vehicles: np.ndarray, radar_xyz: np.ndarray):
+def scattering_centres(vehicles: np.ndarray, radar_xyz: np.ndarray, templates: str = "grid"):
     """Scattering centres on the radar-facing faces of each vehicle box.
 
     Args:
         vehicles: structured array with x, y (box centre, tunnel frame, m), heading
             (rad CCW from +x), speed (m/s), length, width, height (m), vclass.
         radar_xyz: (3,) radar position, tunnel frame, m.
+        templates: RadarSpec.vehicle_templates, the template set (radar_model.vehicles):
+            "grid" the regular grid (class_template; a class without a template also
+            gets it), "per_face" or a folder.
 
     Returns:
         xyz (P, 3) positions, m; owner (P,) vehicle row; rcs (P,) m^2 (at normal
@@ -62,7 +65,9 @@ def scattering_centres(vehicles: np.ndarray, radar_xyz: np.ndarray):
 
     A centre's RCS falls with the angle psi between a ray and its face normal as
     cos^2(psi) per pair of legs (:func:`aspect_gain`): a flank seen at grazing
-    incidence returns almost nothing, as a flat panel does.
+    incidence returns almost nothing, as a flat panel does. With templates, the
+    radar-facing end face's centres (front or rear) and the radar-facing side's, each
+    with its RCS total_rcs(face) x share.
     """
     V = len(vehicles)
     if V == 0:
@@ -75,30 +80,100 @@ def scattering_centres(vehicles: np.ndarray, radar_xyz: np.ndarray):
     e = np.where(dx * cu + dy * su >= 0, 1.0, -1.0)      # radar-facing end: +1 front
     sd = np.where(-dx * su + dy * cu >= 0, 1.0, -1.0)    # radar-facing side: +1 left
     length, width, height = vehicles["length"], vehicles["width"], vehicles["height"]
-    tpls = [_template(float(a), float(b)) for a, b in zip(length, height)]
+    classes = [str(k) for k in vehicles["vclass"]]
+    tpls = [_rows(templates, k, float(a), float(b), bool(ee > 0))
+            for k, a, b, ee in zip(classes, length, height, e)]
     counts = np.array([len(x) for x in tpls])
     tpl = np.concatenate(tpls)
     owner = np.repeat(np.arange(V), counts)
     E, S, L, W, H = e[owner], sd[owner], length[owner], width[owner], height[owner]
     end = tpl[:, 4] == 0
     roof = tpl[:, 2] == 1.0
-    u = tpl[:, 0] * L * E + np.where(end, SURFACE_OFFSET_M * E, 0.0)
-    v = tpl[:, 1] * W * S + np.where(end, 0.0, SURFACE_OFFSET_M * S)
+    # end rows: u towards the radar-facing end; side rows (templates): u towards the front
+    u_sign = np.where(end | (tpl[:, 6] == 0), E, 1.0)
+    u = tpl[:, 0] * L * u_sign + np.where(end, SURFACE_OFFSET_M * E, 0.0)
+    v_sign = np.where(end & (tpl[:, 6] == 1), 1.0, S)
+    v = tpl[:, 1] * W * v_sign + np.where(end, 0.0, SURFACE_OFFSET_M * S)
     z = np.minimum(tpl[:, 2] * H + tpl[:, 3], H) + np.where(roof, SURFACE_OFFSET_M, 0.0)
     c, s = cu[owner], su[owner]
     xyz = np.stack([vehicles["x"][owner] + u * c - v * s,
                     vehicles["y"][owner] + u * s + v * c, z], axis=1)
-    # outward normal of the face each centre sits on (roof edges: end + up)
+    # outward normal of the face each centre sits on (grid roof edges: end + up)
     nu = np.where(end, E, 0.0)
     nv = np.where(end, 0.0, S)
     nz = np.where(roof, 1.0, 0.0)
     normal = np.stack([nu * c - nv * s, nu * s + nv * c, nz], axis=1)
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    total = np.array([CLASS_RCS_M2.get(str(k), DEFAULT_RCS_M2) for k in vehicles["vclass"]])
-    rcs = (total / counts)[owner]
+    # grid rows: the class's total split evenly (rcs column NaN); template rows: their own
+    total = np.array([CLASS_RCS_M2.get(k, DEFAULT_RCS_M2) for k in classes])
+    rcs = np.where(np.isnan(tpl[:, 5]), (total / counts)[owner], tpl[:, 5])
     speed = vehicles["speed"][owner]
     vel = np.stack([speed * c, speed * s, np.zeros(len(owner))], axis=1)
     return xyz, owner, rcs, vel, normal
+
+
+# Row layout of _rows: (u_frac, v_frac, z_frac, z_abs, face 0 end / 1 side, rcs m^2 or NaN
+# for the grid's even split, 1 for a template row / 0 a grid row).
+@lru_cache(maxsize=256)
+def _rows(templates: str, vclass: str, length_m: float, height_m: float,
+          front: bool) -> np.ndarray:
+    t = _class_template(templates, vclass)
+    if t is None:
+        g = _template(length_m, height_m)
+        out = np.column_stack([g, np.full(len(g), np.nan), np.zeros(len(g))])
+    else:
+        endc, side = t.centres["front" if front else "rear"], t.centres["side"]
+        c = np.concatenate([endc, side])
+        n_end = len(endc)
+        out = np.column_stack([c[:, 0], c[:, 1], np.zeros(len(c)), c[:, 2],
+                               (np.arange(len(c)) >= n_end).astype(float), c[:, 3],
+                               np.ones(len(c))])
+    out.setflags(write=False)
+    return out
+
+
+def occluder_boxes(vehicles: np.ndarray, templates: str = "grid") -> np.ndarray:
+    """The boxes that occlude: one envelope box per vehicle, or its template's parts
+    ([[box]]: a flatbed's cab and load bed). Structured array x, y (part centre,
+    tunnel frame, m), heading, length, width, height (m), owner (vehicle row)."""
+    out_dt = np.dtype([("x", "f8"), ("y", "f8"), ("heading", "f8"), ("length", "f8"),
+                       ("width", "f8"), ("height", "f8"), ("owner", "i8")])
+    V = len(vehicles)
+    parts = [_parts(templates, str(k)) for k in vehicles["vclass"]] if V else []
+    counts = np.array([len(p) for p in parts], dtype=int)
+    owner = np.repeat(np.arange(V), counts)
+    out = np.zeros(len(owner), out_dt)
+    if not len(owner):
+        return out
+    pr = np.concatenate(parts)                  # (B, 3): u_from, u_to, top (NaN: full)
+    L = vehicles["length"][owner]
+    hd = vehicles["heading"][owner]
+    mid = 0.5 * (pr[:, 0] + pr[:, 1]) * L
+    out["x"] = vehicles["x"][owner] + mid * np.cos(hd)
+    out["y"] = vehicles["y"][owner] + mid * np.sin(hd)
+    out["heading"] = hd
+    out["length"] = (pr[:, 1] - pr[:, 0]) * L
+    out["width"] = vehicles["width"][owner]
+    out["height"] = np.fmin(pr[:, 2], vehicles["height"][owner])
+    out["owner"] = owner
+    return out
+
+
+_FULL = np.array([[-0.5, 0.5, np.nan]])
+
+
+def _parts(templates: str, vclass: str) -> np.ndarray:
+    t = _class_template(templates, vclass)
+    return _FULL if t is None else t.boxes
+
+
+def _class_template(templates: str, vclass: str):
+    """The Template of ``vclass`` in set ``templates``, None for the grid (or a class
+    the set has none for)."""
+    if templates == "grid":
+        return None
+    from .vehicles import template_set
+    return template_set(templates).get(vclass)
 
 
 def aspect_gain(normal: np.ndarray, p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -113,13 +188,18 @@ def aspect_gain(normal: np.ndarray, p: np.ndarray, a: np.ndarray, b: np.ndarray)
 
 
 def segments_blocked(a: np.ndarray, b: np.ndarray, vehicles: np.ndarray,
-                     eps: float = SEGMENT_END_EPS) -> np.ndarray:
+                     eps: float = SEGMENT_END_EPS, skip: np.ndarray | None = None
+                     ) -> np.ndarray:
     """Which segments a->b pass through any vehicle box (slab test, vectorized).
 
     Args:
         a, b: (S, 3) segment end points, tunnel frame, m.
         vehicles: structured array (x, y, heading, length, width, height).
         eps: parametric tolerance at both ends (end points on a surface do not count).
+        skip: (S,) per segment a vehicle row whose boxes it may cross (the vehicle its
+            end point sits on: a template's centre may lie inside its envelope), -1
+            none; the boxes' rows are ``vehicles["owner"]`` if it has that field, else
+            their own rows.
 
     Returns:
         (S,) bool, True where some box is crossed strictly between the ends.
@@ -150,4 +230,8 @@ def segments_blocked(a: np.ndarray, b: np.ndarray, vehicles: np.ndarray,
         tmin = np.maximum(tmin, np.minimum(t1, t2))
         tmax = np.minimum(tmax, np.maximum(t1, t2))
     hit = (tmin < tmax) & (tmax > eps) & (tmin < 1 - eps)
+    if skip is not None:
+        names = vehicles.dtype.names or ()
+        own = vehicles["owner"] if "owner" in names else np.arange(len(vehicles))
+        hit &= own[None, :] != np.asarray(skip)[:, None]
     return hit.any(axis=1)

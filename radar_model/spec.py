@@ -129,6 +129,11 @@ class RadarSpec:
     # angle for this radar's polarisation and the roughness factor; "physical": that and
     # the curved section's focusing (radar_model/walls.py)
     wall_reflection: str = "constant"
+    # vehicles' scattering centres (radar_model/vehicles.py): "grid" (a regular grid,
+    # the class's RCS split evenly: the model before issue 14), "per_face" (the
+    # templates shipped in radar_model/templates/, per class and face, with a flatbed's
+    # cab and load bed and the box bodies' sides as mirrors) or a folder of <class>.toml
+    vehicle_templates: str = "grid"
     road_bounces: bool = False            # road-surface facets as reflectors
     roughness_lobe_rad: float = 0.0       # rough walls (Mosaic 2.4): besides the specular
     roughness_loss_db: float = 10.0       # facet, its neighbours in the branch scatter too,
@@ -243,6 +248,14 @@ class RadarSpec:
         if self.wall_reflection not in WALL_REFLECTIONS:
             raise ValueError(f"RadarSpec.wall_reflection must be one of "
                              f"{', '.join(WALL_REFLECTIONS)}, got {self.wall_reflection!r}")
+        if not isinstance(self.vehicle_templates, str) or not self.vehicle_templates:
+            raise ValueError(f"RadarSpec.vehicle_templates must be 'grid', 'per_face' or a "
+                             f"folder, got {self.vehicle_templates!r}")
+        from .vehicles import TemplateError, template_set
+        try:
+            template_set(self.vehicle_templates)     # a bad file fails here, named
+        except TemplateError as exc:
+            raise ValueError(f"RadarSpec.vehicle_templates: {exc}") from None
         if self.wall_model not in ("specular", "relay"):
             raise ValueError(f"RadarSpec.wall_model must be 'specular' or 'relay', got "
                              f"{self.wall_model!r}")

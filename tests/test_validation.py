@@ -297,6 +297,9 @@ def test_a_valid_scenario_loads_to_the_same_objects():
     # and Demand.lane_change_duration_s (default 0: SUMO's instantaneous change, as before)
     assert ", lane_change_duration_s=0.0" in text
     text = text.replace(", lane_change_duration_s=0.0", "")
+    # and RadarSpec.vehicle_templates (default "grid": the centres before)
+    assert ", vehicle_templates='grid'" in text
+    text = text.replace(", vehicle_templates='grid'", "")
     assert hashlib.sha256(text.encode()).hexdigest() == BASE_DIGEST
     # without the key: the default, array mode (issue 13), and nothing else differs
     arr = from_dict(BASE, source="base.toml")
