@@ -68,13 +68,16 @@ from .surface import Facets, build_facets
 #: truth: vehicle_id ("" for clutter), order (0 clutter), type, facet (-1 none),
 #: sx, sy, sz scattering centre and qx, qy, qz specular point (NaN when none) of the
 #: path that gave the point most power; purity, that path's share of the power of all
-#: paths feeding the point (1 for an unmerged path), n_paths how many fed it (0 clutter).
+#: paths feeding the point (1 for an unmerged path), n_paths how many fed it (0 clutter);
+#: reflector, what the path bounced off: "" none (direct, clutter), "wall" (a wall or road
+#: facet, see facet), "vehicle:<id>" (a box body's flat side), "fixture:<k>" (fixture k
+#: of the tunnel's fixtures, a relay scatterer).
 POINT_DTYPE = np.dtype([
     ("x", "f8"), ("y", "f8"), ("v_d", "f8"), ("snr_db", "f8"),
     ("range", "f8"), ("azimuth", "f8"),
     ("vehicle_id", "U32"), ("order", "i1"), ("type", "i1"), ("facet", "i4"),
     ("sx", "f8"), ("sy", "f8"), ("sz", "f8"), ("qx", "f8"), ("qy", "f8"), ("qz", "f8"),
-    ("purity", "f8"), ("n_paths", "i4"),
+    ("purity", "f8"), ("n_paths", "i4"), ("reflector", "U40"),
 ])
 
 _REQUIRED = ("x", "y", "heading", "speed", "length", "width", "height")
@@ -165,7 +168,8 @@ class Paths:
     leaves the radar in and the one it comes back from (equal for orders 1 and 3; an
     order-2 path's differ - what a MIMO array measures of it, Mosaic Section 3);
     p_dep, p_arr (K, 3) the far ends of the outgoing and returning radar legs (P or
-    Q), for the antenna pattern and the road lobing of each leg.
+    Q), for the antenna pattern and the road lobing of each leg; reflector (K,) str,
+    what the path bounced off (POINT_DTYPE).
     """
 
     sc: np.ndarray
@@ -181,20 +185,24 @@ class Paths:
     az_arr: np.ndarray
     p_dep: np.ndarray
     p_arr: np.ndarray
+    reflector: np.ndarray
 
     @classmethod
     def of(cls, sc, range_m, azimuth, v_d, snr_db, order: int, typ: int, facet, q,
-           p_dep, az_dep=None, az_arr=None, p_arr=None) -> Paths:
+           p_dep, az_dep=None, az_arr=None, p_arr=None, reflector=None) -> Paths:
         """Paths of one kind: a single order and type for every row. ``p_dep``/``p_arr``
         (K, 3): the first and last point the path touches away from the radar (the
         end of its outgoing and of its returning radar leg), tunnel frame, m;
-        ``p_arr`` defaults to ``p_dep``, the directions to ``azimuth``."""
+        ``p_arr`` defaults to ``p_dep``, the directions to ``azimuth``; ``reflector``
+        (K,) str (POINT_DTYPE's) to "wall" where a facet is given, else ""."""
         az = np.asarray(azimuth, dtype=float)
         return cls(sc, range_m, azimuth, v_d, snr_db, np.full(len(sc), order, np.int8),
                    np.full(len(sc), typ, np.int8), facet, q,
                    az if az_dep is None else np.asarray(az_dep, dtype=float),
                    az if az_arr is None else np.asarray(az_arr, dtype=float),
-                   p_dep, p_dep if p_arr is None else p_arr)
+                   p_dep, p_dep if p_arr is None else p_arr,
+                   np.where(np.asarray(facet) >= 0, "wall", "") if reflector is None
+                   else np.asarray(reflector))
 
     @classmethod
     def concat(cls, parts: list[Paths]) -> Paths:
@@ -530,6 +538,7 @@ def measure(paths: Paths, sc: Scatterers, ids: np.ndarray, spec: RadarSpec,
     q = paths.q[idx]
     out["qx"], out["qy"], out["qz"] = q.T if len(idx) else ([], [], [])
     out["purity"], out["n_paths"] = 1.0, 1
+    out["reflector"] = paths.reflector[idx]
     if not spec.ideal:
         out = merge_cells(out, spec)
         out = np.concatenate([out, clutter(spec, rng)])
@@ -662,6 +671,7 @@ def measure_array(paths: Paths, sc: Scatterers, ids: np.ndarray, spec: RadarSpec
     out["order"], out["type"], out["facet"] = paths.order[j], paths.type[j], paths.facet[j]
     out["sx"], out["sy"], out["sz"] = sc.xyz[si].T if len(pk) else ([], [], [])
     out["qx"], out["qy"], out["qz"] = paths.q[j].T if len(pk) else ([], [], [])
+    out["reflector"] = paths.reflector[j]
     out = np.concatenate([out, array_false_alarms(spec, aspec, rng)])
     return _budget_and_publish(out, spec, published_pose)
 

@@ -39,8 +39,9 @@ from radar_model import POINT_DTYPE
 from sumo_networks import geometry
 
 #: 2: the points table gained purity and n_paths (issue 13, measurement "array");
-#: 3: the truth table gained occluded_by (issue 14)
-RUN_FORMAT_VERSION = 3
+#: 3: the truth table gained occluded_by (issue 14); 4: the points table gained reflector
+#: (issue 14: vehicle sides and tunnel fixtures reflect too)
+RUN_FORMAT_VERSION = 4
 
 SUMMARY = "summary.json"
 
@@ -71,7 +72,8 @@ SCHEMAS: dict[str, pa.Schema] = {
         ("frame", _I8), ("t", _F8), ("x", _F8), ("y", _F8), ("v_d", _F8), ("snr_db", _F8),
         ("range", _F8), ("azimuth", _F8), ("vehicle_id", _STR), ("order", pa.int8()),
         ("type", pa.int8()), ("facet", pa.int32()), ("sx", _F8), ("sy", _F8), ("sz", _F8),
-        ("qx", _F8), ("qy", _F8), ("qz", _F8), ("purity", _F8), ("n_paths", pa.int32())]),
+        ("qx", _F8), ("qy", _F8), ("qz", _F8), ("purity", _F8), ("n_paths", pa.int32()),
+        ("reflector", _STR)]),
     "corrections": pa.schema([
         ("method", _STR), ("frame", _I8), ("point", _I8), ("is_ghost", _BOOL), ("cx", _F8),
         ("cy", _F8)]),
