@@ -111,6 +111,8 @@ class Scatterers:
     direct azimuth, rad CCW from boresight; proj (P,) sqrt of the monostatic aspect
     gain (projected-area weight, cos psi); blocked (P,) bool, direct leg occluded;
     blocked_by_vehicle (P,) bool, the direct leg crosses another vehicle's box.
+    mirrors: Bounces off the vehicles' mirror sides (radar_model/reflectors.py) or None;
+    relays: the Paths via the tunnel's fixtures (a list, empty without fixtures).
     """
 
     xyz: np.ndarray
@@ -124,6 +126,8 @@ class Scatterers:
     proj: np.ndarray
     blocked: np.ndarray
     blocked_by_vehicle: np.ndarray | None = None
+    mirrors: Bounces | None = None
+    relays: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -138,7 +142,7 @@ class Bounces:
     reflection loss of one bounce (with the rough-wall lobe), dB; a_len (K,) |Q -
     R|, b_len (K,) |P - Q|, m; loss_rt_db (K,) the loss of an order-3 path's two bounces
     together (2 loss_db for the constant loss; radar_model.walls follows the field
-    through both), dB.
+    through both), dB; reflector (K,) str or None ("wall" for every pair).
     """
 
     ip: np.ndarray
@@ -154,6 +158,7 @@ class Bounces:
     a_len: np.ndarray
     b_len: np.ndarray
     loss_rt_db: np.ndarray | None = None
+    reflector: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -246,6 +251,15 @@ class Radar:
                 f"radar yaw={pose.yaw:.3f} rad faces away from the road (road heading "
                 f"{float(road_h):.3f} rad); allowed: within "
                 f"{math.degrees(MAX_YAW_OFF_ROAD_RAD):.0f} deg of the road, either way")
+        # the tunnel's fixtures within max_range of the radar (a path via a farther one
+        # is longer than the range gate: its range is at least |R - F|)
+        fs, fn, fz, frcs = tunnel.fixture_points()
+        fx, fy = geometry.road_to_tunnel(tunnel, fs, fn)
+        fxyz = np.stack([np.asarray(fx, float), np.asarray(fy, float), fz], axis=1) \
+            if len(fs) else np.zeros((0, 3))
+        near = np.linalg.norm(fxyz - self.xyz, axis=1) <= spec.max_range_m
+        self.fixture_xyz, self.fixture_rcs_dbsm = fxyz[near], frcs[near]
+        self.fixture_index = np.flatnonzero(near)
         self.facets = facets if facets is not None else build_facets(
             tunnel, max_error_m=max_error_m, road=spec.road_bounces)
         self._curved = not math.isinf(tunnel.min_curvature_radius_m)
@@ -323,6 +337,12 @@ class Radar:
             parts.append(order3_paths(sc, bounces, self.spec))
         if bounces is not None and 2 in orders:
             parts.append(order2_paths(sc, bounces, self.spec))
+        if sc.mirrors is not None:     # vehicle sides: specular whatever wall_model says
+            if 3 in orders:
+                parts.append(order3_paths(sc, sc.mirrors, self.spec, specular=True))
+            if 2 in orders:
+                parts.append(order2_paths(sc, sc.mirrors, self.spec, specular=True))
+        parts.extend(p for p in sc.relays if int(p.order[0]) in orders) if sc.relays else None
         return Paths.concat(parts)
 
     def propagate(self, vehicles: np.ndarray) -> tuple[Scatterers, Bounces | None]:
@@ -360,9 +380,41 @@ class Radar:
                         vel=vel, face=face, range=rp, v_d=np.einsum("ij,ij->i", u, vel),
                         azimuth=self._azimuth(P), proj=np.sqrt(aspect_gain(face, P, Rb, Rb)),
                         blocked=direct_blocked, blocked_by_vehicle=direct_by_vehicle)
+        if 2 in spec.orders or 3 in spec.orders:
+            sc = self._reflectors(sc, vehicles, boxes)
         if found is None:
             return sc, None
         return sc, self._bounces(sc, *found, clear)
+
+    def _reflectors(self, sc: Scatterers, vehicles: np.ndarray, boxes: np.ndarray
+                    ) -> Scatterers:
+        """sc with the bounces off vehicles' mirror sides and the paths via the tunnel's
+        fixtures (radar_model/reflectors.py)."""
+        from dataclasses import replace
+
+        from .reflectors import fixture_paths, mirror_bounces
+
+        spec = self.spec
+        ids = vehicles["id"] if "id" in (vehicles.dtype.names or ()) else \
+            np.arange(len(vehicles)).astype(str)
+        mb = mirror_bounces(sc, vehicles, boxes, spec.vehicle_templates, self.xyz, spec,
+                            self._azimuth, ids)
+        if mb is not None and self._curved:
+            Rb = np.broadcast_to(self.xyz, mb.q.shape)
+            out = self._tunnel_blocked(np.concatenate([Rb, mb.q]),
+                                       np.concatenate([mb.q, sc.xyz[mb.ip]]))
+            mb = replace(mb, clear=mb.clear & ~out[:len(mb.ip)] & ~out[len(mb.ip):])
+        relays = ()
+        if len(self.fixture_xyz):
+            # the least mean SNR a path can be placed with: the array's path floor
+            # (None: every path) or the points mode's threshold
+            floor = (spec.array_spec().path_floor_snr_db if spec.measurement == "array"
+                     else spec.threshold_db)
+            floor = -np.inf if floor is None else floor
+            relays = tuple(fixture_paths(sc, self.fixture_xyz, self.fixture_rcs_dbsm,
+                                         self.xyz, spec, boxes, self._tunnel_blocked,
+                                         self._azimuth, floor, self.fixture_index))
+        return replace(sc, mirrors=mb, relays=relays)
 
     def _physical_loss(self, q: np.ndarray, f: np.ndarray, p: np.ndarray,
                        focusing: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -449,33 +501,36 @@ def direct_paths(sc: Scatterers, spec: RadarSpec) -> Paths:
                     np.full(len(k), -1), np.full((len(k), 3), np.nan), sc.xyz[k])
 
 
-def order3_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec) -> Paths:
+def order3_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec,
+                 specular: bool | None = None) -> Paths:
     """Order 3, type 2: radar -> Q -> P -> Q -> radar (the mirror image P'), both
     legs clear. Specular: SNR_ref + sigma + gains - 40 log(|P'-R|/R_ref) - 2 loss;
     relay: two relay scatterers on the four legs a, b, b, a (a = |RQ|, b = |QP|),
-    - 10 log(a^2 b^2 b^2 a^2 / R_ref^4) (Mosaic Eq. 1)."""
+    - 10 log(a^2 b^2 b^2 a^2 / R_ref^4) (Mosaic Eq. 1). ``specular`` overrides
+    spec.wall_model (vehicle mirrors)."""
     k = np.flatnonzero(bn.clear)
     i, ref = bn.ip[k], spec.range_ref_m
-    if spec.wall_model == "specular":
+    if (spec.wall_model == "specular") if specular is None else specular:
         snr = (spec.snr_ref_db + sc.sig_db[i] + bn.gain_q_db[k]
                - 40 * np.log10(bn.range[k] / ref) - bn.loss_rt_db[k])
     else:
         snr = (spec.snr_ref_db + sc.sig_db[i] + bn.gain_q_db[k] + 2 * _relay_db(bn, spec)[k]
                - 10 * np.log10((bn.a_len[k] * bn.b_len[k]) ** 4 / ref**4))
     return Paths.of(i, bn.range[k], bn.azimuth[k], bn.v_d[k], snr, 3, 2, bn.facet[k], bn.q[k],
-                    bn.q[k])
+                    bn.q[k], reflector=None if bn.reflector is None else bn.reflector[k])
 
 
-def order2_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec) -> Paths:
+def order2_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec,
+                 specular: bool | None = None) -> Paths:
     """Order 2: radar -> Q -> P -> radar (type 1) and its reverse (type 2), all three
     legs clear; range and Doppler the means of the direct and image paths. Azimuth:
     "arrival" gives type 1 P's and type 2 Q's (= the image's) direction, "mimo"
-    both the mean of departure and arrival."""
+    both the mean of departure and arrival. ``specular`` overrides spec.wall_model."""
     k = np.flatnonzero(bn.clear & ~sc.blocked[bn.ip])
     i, ref = bn.ip[k], spec.range_ref_m
     rng2 = 0.5 * (sc.range[i] + bn.range[k])
     vd2 = 0.5 * (sc.v_d[i] + bn.v_d[k])
-    if spec.wall_model == "specular":
+    if (spec.wall_model == "specular") if specular is None else specular:
         snr = (spec.snr_ref_db + sc.sig_db[i] + bn.gain_rq_db[k]
                - 20 * np.log10(sc.range[i] / ref)
                - 20 * np.log10(bn.range[k] / ref) - bn.loss_db[k])
@@ -491,10 +546,11 @@ def order2_paths(sc: Scatterers, bn: Bounces, spec: RadarSpec) -> Paths:
     # type 1 leaves towards Q (the image's direction) and comes back from P; type 2 the
     # reverse (DESIGN's labels): kept for a measurement that models the array
     q, p = bn.q[k], sc.xyz[i]
+    lab = None if bn.reflector is None else bn.reflector[k]
     return Paths.concat([Paths.of(i, rng2, az1, vd2, snr, 2, 1, bn.facet[k], q, q,
-                                  az_dep=az_i, az_arr=az_p, p_arr=p),
+                                  az_dep=az_i, az_arr=az_p, p_arr=p, reflector=lab),
                          Paths.of(i, rng2, az2, vd2, snr, 2, 2, bn.facet[k], q, p,
-                                  az_dep=az_p, az_arr=az_i, p_arr=q)])
+                                  az_dep=az_p, az_arr=az_i, p_arr=q, reflector=lab)])
 
 
 def _relay_db(bn: Bounces, spec: RadarSpec) -> np.ndarray:

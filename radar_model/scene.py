@@ -196,9 +196,9 @@ def segments_blocked(a: np.ndarray, b: np.ndarray, vehicles: np.ndarray,
         a, b: (S, 3) segment end points, tunnel frame, m.
         vehicles: structured array (x, y, heading, length, width, height).
         eps: parametric tolerance at both ends (end points on a surface do not count).
-        skip: (S,) per segment a vehicle row whose boxes it may cross (the vehicle its
-            end point sits on: a template's centre may lie inside its envelope), -1
-            none; the boxes' rows are ``vehicles["owner"]`` if it has that field, else
+        skip: (S,) or (S, k) per segment the vehicle rows whose boxes it may cross
+            (the vehicles its end points sit on: a template's centre may lie inside its
+            envelope), -1 none; the boxes' rows are ``vehicles["owner"]`` if it has that field, else
             their own rows.
 
     Returns:
@@ -233,5 +233,7 @@ def segments_blocked(a: np.ndarray, b: np.ndarray, vehicles: np.ndarray,
     if skip is not None:
         names = vehicles.dtype.names or ()
         own = vehicles["owner"] if "owner" in names else np.arange(len(vehicles))
-        hit &= own[None, :] != np.asarray(skip)[:, None]
+        sk = np.asarray(skip).reshape(S, -1)
+        for c in range(sk.shape[1]):
+            hit &= own[None, :] != sk[:, c, None]
     return hit.any(axis=1)

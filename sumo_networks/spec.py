@@ -216,6 +216,70 @@ def _finite_positive(name: str, value: float) -> None:
         raise ValueError(f"TunnelSpec.{name} must be a finite number > 0, got {value!r}")
 
 
+#: Fixture kinds (Fixture.kind): (bistatic relay RCS, dBsm; drop of the centre below the
+#: roof, m). No mm-wave RCS of a jet fan or luminaire is public (docs/research/issue14/
+#: sources.md 4), so both come from Mosaic's measured relay ranges (Mosaic Table 3, 77 GHz,
+#: car target), relative to its smooth concrete wall (39-59 m). A relay path through the
+#: reflector both ways has SNR ~ sigma_r^2 / R^8 (R1 = R2 = R/2), so a range ratio rho is
+#: a relay-RCS ratio rho^4. The wall's own relay RCS there is its first Fresnel zone, pi
+#: lambda a b / (a + b) |Gamma|^2 = -13.5 dBsm (a = b = 24.5 m, |Gamma|^2 = 0.3, assumed).
+#: Jet fan: Mosaic's 32 cm smooth metal traffic-light pole (15-24 m) is (19.5/49)^4 =
+#: -16 dB under the wall, -29.5 dBsm; a cylinder's bistatic echo grows with its radius,
+#: and a phi 1250 mm fan (road-tunnel standard phi 1000/1250 mm: Ohta et al.; JP
+#: Autoceste FBiH) is 3.9x the pole's: +5.9 dB, -23.6 dBsm; hung 0.25 m below the roof
+#: (assumed bracket), its centre 0.875 m down. Luminaire: a metal housing about the size
+#: of Mosaic's small metal sign (20-36 m): (28/49)^4 = -9.7 dB, -23.2 dBsm; 0.3 m below
+#: the roof (assumed). Both are quasi-omni over the paths' directions (assumed; Mosaic
+#: measures >= 45 deg fields of view for such reflectors).
+FIXTURE_KINDS: dict[str, tuple[float, float]] = {"jet_fan": (-23.6, 0.875),
+                                                 "luminaire": (-23.2, 0.3)}
+#: Most fixtures a tunnel may hold: one every metre of the longest tunnel.
+MAX_FIXTURES = 10_000
+
+
+@dataclass(frozen=True)
+class Fixture:
+    """A row of tunnel fixtures on the roof (issue 14): one every ``spacing_m`` from
+    station ``first_m`` to the exit portal, at lateral offset ``lateral_m`` from the
+    centerline and height ``height_m`` (None: the kind's drop below the roof), each a
+    quasi-omni relay scatterer of ``rcs_dbsm`` (None: the kind's, FIXTURE_KINDS) -
+    radar_model/reflectors.py. Jet fans come in groups ~100 m apart (the jet's
+    pressure rise needs 90-115 m to develop: Hindawi Adv. Civ. Eng. 2018, 2721315);
+    luminaires metres apart or in continuous rows."""
+
+    kind: str = "jet_fan"
+    spacing_m: float = 100.0
+    first_m: float = 50.0
+    lateral_m: float = 0.0
+    height_m: float | None = None
+    rcs_dbsm: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in FIXTURE_KINDS:
+            raise ValueError(f"Fixture.kind must be one of {', '.join(FIXTURE_KINDS)}, got "
+                             f"{self.kind!r}{nearest_name(str(self.kind), FIXTURE_KINDS)}")
+        _finite_positive("spacing_m", self.spacing_m)
+        for name in ("first_m", "lateral_m", "height_m", "rcs_dbsm"):
+            v = getattr(self, name)
+            if v is not None and not (_is_number(v) and math.isfinite(v)):
+                raise ValueError(f"Fixture.{name} must be a finite number, got {v!r}")
+
+    def height_in(self, radius_m: float, center_height_m: float) -> float:
+        """The fixtures' height in a section of this radius and centre height, m: the
+        roof's above lateral_m less the kind's drop (NaN where lateral_m is outside)."""
+        if self.height_m is not None:
+            return float(self.height_m)
+        if abs(self.lateral_m) >= radius_m:
+            return math.nan
+        return (center_height_m + math.sqrt(radius_m**2 - self.lateral_m**2)
+                - FIXTURE_KINDS[self.kind][1])
+
+    @property
+    def rcs(self) -> float:
+        """The fixtures' bistatic RCS, dBsm."""
+        return FIXTURE_KINDS[self.kind][0] if self.rcs_dbsm is None else float(self.rcs_dbsm)
+
+
 @dataclass(frozen=True)
 class TunnelSpec:
     """A road tunnel: centerline, cross-section, lanes and the roads outside it.
@@ -236,6 +300,8 @@ class TunnelSpec:
         approach_m: length of the straight road before the entrance portal.
         departure_m: length of the straight road after the exit portal.
         wall_material: one of :data:`WALL_MATERIALS`.
+        fixtures: rows of roof fixtures (:class:`Fixture`; tables in TOML, [[tunnel.fixtures]]),
+            relay scatterers for the radar; none by default.
     """
 
     length_m: float
@@ -248,6 +314,7 @@ class TunnelSpec:
     approach_m: float = 200.0
     departure_m: float = 150.0
     wall_material: str = "concrete"
+    fixtures: tuple = ()
     name: str = field(default="custom")
 
     def __post_init__(self) -> None:
@@ -289,6 +356,7 @@ class TunnelSpec:
             )
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"TunnelSpec.name must be a non-empty string, got {self.name!r}")
+        self._check_fixtures()
         # Curvature: every point of the tunnel has a unique road frame (s, n) only
         # if the radius of curvature exceeds the largest |n| inside the tunnel.
         rho = self.min_curvature_radius_m
@@ -298,6 +366,50 @@ class TunnelSpec:
                 f"is {rho:.1f} m; allowed: > {2 * self.floor_half_width_m:.1f} m (twice the "
                 f"half-width of the floor, so lanes and the road frame stay well defined)"
             )
+
+    def _check_fixtures(self) -> None:
+        """fixtures as a tuple of Fixture (tables become Fixtures), each row inside the
+        tunnel: its stations in [0, length_m], its point inside the cross-section."""
+        if not isinstance(self.fixtures, (list, tuple)):
+            raise ValueError(f"TunnelSpec.fixtures must be a list of fixture tables, got "
+                             f"{_quoted(self.fixtures)}")
+        rows, total = [], 0
+        for i, f in enumerate(self.fixtures):
+            where = f"fixtures[{i}]"
+            if isinstance(f, dict):
+                f = from_table(Fixture, f, where)
+            elif not isinstance(f, Fixture):
+                raise ValueError(f"TunnelSpec.{where} must be a table, got {_quoted(f)}")
+            if not 0 <= f.first_m <= self.length_m:
+                raise ValueError(f"TunnelSpec.{where}.first_m must be in [0, length_m = "
+                                 f"{self.length_m}] (inside the tunnel), got {f.first_m}")
+            z = f.height_in(self.radius_m, self.center_height_m)
+            r = math.hypot(f.lateral_m, z - self.center_height_m)
+            if not (z > 0 and r < self.radius_m):      # NaN fails too
+                raise ValueError(
+                    f"TunnelSpec.{where}: the fixture at lateral_m = {f.lateral_m}, height_m "
+                    f"= {z:.2f} is outside the tunnel's cross-section (radius {self.radius_m} "
+                    f"m about height {self.center_height_m} m, above the road)")
+            total += int((self.length_m - f.first_m) // f.spacing_m) + 1
+            rows.append(f)
+        if total > MAX_FIXTURES:
+            raise ValueError(f"TunnelSpec.fixtures place {total} fixtures; allowed: at most "
+                             f"{MAX_FIXTURES}")
+        object.__setattr__(self, "fixtures", tuple(rows))
+
+    def fixture_points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every fixture: (F,) station s and lateral n (road frame, m), height z (m), and
+        (F,) RCS, dBsm - in the order of the rows, stations ascending in each."""
+        s, n, z, rcs = [], [], [], []
+        for f in self.fixtures:
+            st = np.arange(f.first_m, self.length_m + 1e-9, f.spacing_m)
+            s.append(st)
+            n.append(np.full(len(st), f.lateral_m))
+            z.append(np.full(len(st), f.height_in(self.radius_m, self.center_height_m)))
+            rcs.append(np.full(len(st), f.rcs))
+        if not s:
+            return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
+        return tuple(np.concatenate(x) for x in (s, n, z, rcs))
 
     # -- derived constants (cached; pure functions of the fields) -------------------
 

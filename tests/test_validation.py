@@ -300,6 +300,9 @@ def test_a_valid_scenario_loads_to_the_same_objects():
     # and RadarSpec.vehicle_templates (default "grid": the centres before)
     assert ", vehicle_templates='grid'" in text
     text = text.replace(", vehicle_templates='grid'", "")
+    # and TunnelSpec.fixtures (default none)
+    assert ", fixtures=()" in text
+    text = text.replace(", fixtures=()", "")
     assert hashlib.sha256(text.encode()).hexdigest() == BASE_DIGEST
     # without the key: the default, array mode (issue 13), and nothing else differs
     arr = from_dict(BASE, source="base.toml")
