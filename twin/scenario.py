@@ -54,6 +54,7 @@ from typing import Any, NamedTuple
 import detector
 from detector import Algorithm
 from radar_model import RadarPose, RadarSpec, placement_pose
+from radar_model.vehicles import BUILTIN_SETS
 from radar_model.constants import FACET_MAX_ERROR_M
 from radar_model.spec import PLACEMENTS, pose_problem
 from radar_model.surface import MAX_SEGMENT_M, sector_angle_for_error, segment_length_for_error
@@ -319,6 +320,10 @@ def _radar(table: dict, tunnel: TunnelSpec, source: str) -> _Radar:
     rtab = dict(table)
     spec_fields = [f.name for f in dataclasses.fields(RadarSpec)]
     _unknown(rtab, RADAR_KEYS + tuple(spec_fields), "radar", source)
+    tpl = rtab.get("vehicle_templates")
+    if isinstance(tpl, str) and tpl not in BUILTIN_SETS and not Path(tpl).is_absolute():
+        # a folder of the user's templates, relative to the scenario file
+        rtab["vehicle_templates"] = str((Path(source).parent / tpl).resolve())
     radar_spec = from_table(RadarSpec, {k: rtab[k] for k in spec_fields if k in rtab}, "radar")
     _facets(tunnel, source)
     seed = _radar_seed(rtab.get("seed"), source)
