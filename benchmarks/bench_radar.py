@@ -8,8 +8,13 @@ array / points of the time per frame, and for array mode the time per frame at
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import sys
+import tempfile
 import time
+
+from pathlib import Path
 
 import numpy as np
 
@@ -45,15 +50,37 @@ def _time(radar, scenes, frames):
     return time.perf_counter() - t0, counts, orders
 
 
-def bench(name: str, frames: int = 400, measurement: str = "points", n: int = 12) -> dict:
+#: The fixtures of the reflector benchmark (issue 14): jet fans every 100 m and a row of
+#: luminaires every 12 m 3 m off the axis (flicker rule: > 8.9 m at 80 km/h,
+#: docs/research/issue14/sources.md 4).
+FIXTURES = ({"kind": "jet_fan", "first_m": 50.0, "spacing_m": 100.0},
+            {"kind": "luminaire", "first_m": 6.0, "spacing_m": 12.0, "lateral_m": 3.0})
+
+
+def no_mirrors(folder: Path) -> str:
+    """A template folder: the shipped templates with every [mirror] removed."""
+    from radar_model.vehicles import TEMPLATE_DIR
+
+    for f in TEMPLATE_DIR.glob("*.toml"):
+        text = f.read_text()
+        if "\n[mirror]" in text:
+            text = text[:text.index("\n[mirror]")] + "\n"
+        (folder / f.name).write_text(text)
+    return str(folder)
+
+
+def bench(name: str, frames: int = 400, measurement: str = "points", n: int = 12,
+          templates: str = "grid", fixtures: bool = False) -> dict:
     spec = preset(name)
-    radar = Radar(spec, RadarSpec(measurement=measurement), placement_pose(spec, "entrance"),
-                  seed=1)
+    if fixtures:
+        spec = dataclasses.replace(spec, fixtures=FIXTURES)
+    radar = Radar(spec, RadarSpec(measurement=measurement, vehicle_templates=templates),
+                  placement_pose(spec, "entrance"), seed=1)
     scenes = [traffic(spec, n=n, seed=k) for k in range(8)]
     radar.frame(scenes[0], 0.0)
     dt, counts, orders = _time(radar, scenes, frames)
     return {"benchmark": "radar_frame", "preset": name, "measurement": measurement,
-            "vehicles": n,
+            "vehicles": n, "templates": Path(templates).name, "fixtures": len(radar.fixture_xyz),
             "facets": radar.facets.count, "sectors": radar.facets.n_sectors,
             "frames": frames, "frames_per_s": round(frames / dt, 1),
             "ms_per_frame": round(1e3 * dt / frames, 3),
@@ -76,7 +103,31 @@ def compare(name: str, frames: int = 200, rounds: int = 3) -> list[dict]:
     return [best["points"], best["array"], ratio]
 
 
+def compare_reflectors(name: str, measurement: str, frames: int = 200, rounds: int = 3
+                       ) -> dict:
+    """Issue 14: per_face templates with the box bodies' mirrors and the FIXTURES over
+    the same templates without either, ``rounds`` interleaved rounds (best counts)."""
+    with tempfile.TemporaryDirectory() as d:
+        plain = no_mirrors(Path(d))
+        best = {}
+        for _ in range(rounds):
+            for key, tpl, fx in (("without", plain, False), ("with", "per_face", True)):
+                r = bench(name, frames, measurement, templates=tpl, fixtures=fx)
+                if key not in best or r["ms_per_frame"] < best[key]["ms_per_frame"]:
+                    best[key] = r
+    return {"benchmark": "radar_reflectors", "preset": name, "measurement": measurement,
+            "vehicles": 12, "rounds": rounds, "fixtures": best["with"]["fixtures"],
+            "ms_without": best["without"]["ms_per_frame"], "ms_with": best["with"]["ms_per_frame"],
+            "with_over_without": round(best["with"]["ms_per_frame"]
+                                       / best["without"]["ms_per_frame"], 2)}
+
+
 if __name__ == "__main__":
+    if "--reflectors" in sys.argv:
+        for name in ("straight", "curved"):
+            for mode in ("points", "array"):
+                print(json.dumps(compare_reflectors(name, mode)), flush=True)
+        sys.exit(0)
     for name in ("straight", "curved"):
         for row in compare(name):
             print(json.dumps(row), flush=True)

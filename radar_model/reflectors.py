@@ -164,18 +164,21 @@ def fixture_paths(sc, fixtures: np.ndarray, rcs_dbsm: np.ndarray, radar_xyz: np.
     d_fp = P[:, None, :] - fixtures[None, :, :]                    # (P, F, 3)
     b = np.linalg.norm(d_fp, axis=2)
     relay = rcs_dbsm - C4PI_DB                                     # 10 log(sigma_F / 4 pi)
-    Pn = len(P)
-    ip, jf = np.meshgrid(np.arange(Pn), np.arange(len(fixtures)), indexing="ij")
-    ip, jf = ip.ravel(), jf.ravel()
-    aa, bb = a[jf], b.ravel()
+    # bound first, from distances alone (aspect gains <= 1): only the pairs that could
+    # reach the floor get their gains and legs computed
+    base = (spec.snr_ref_db + sc.sig_db)[:, None] + relay[None, :]            # (P, F)
+    l3 = base + relay[None, :] - 40 * np.log10(a[None, :] * b / ref)
+    l2 = np.where(sc.blocked[:, None], -np.inf,
+                  base - 20 * np.log10(sc.range[:, None] * a[None, :] * b / ref**2))
+    ip, jf = np.nonzero(np.maximum(l2, l3) >= floor_db - FIXTURE_MARGIN_DB)
+    if not len(ip):
+        return []
+    aa, bb = a[jf], b[ip, jf]
     Fk = fixtures[jf]
     g_ff = _db(aspect_gain(sc.face[ip], P[ip], Fk, Fk))
     g_rf = _db(aspect_gain(sc.face[ip], P[ip], np.broadcast_to(R, Fk.shape), Fk))
-    base = spec.snr_ref_db + sc.sig_db[ip]
-    snr3 = base + g_ff + 2 * relay[jf] - 10 * np.log10((aa * bb) ** 4 / ref**4)
-    snr2 = (base + g_rf + relay[jf]
-            - 10 * np.log10(sc.range[ip] ** 2 * aa**2 * bb**2 / ref**4))
-    snr2 = np.where(sc.blocked[ip], -np.inf, snr2)                 # order 2 needs R-P
+    snr3 = l3[ip, jf] + g_ff
+    snr2 = l2[ip, jf] + g_rf                                       # order 2 needs R-P
     keep = np.maximum(snr2, snr3) >= floor_db - FIXTURE_MARGIN_DB
     ip, jf, aa, bb, Fk, snr2, snr3 = (x[keep] for x in (ip, jf, aa, bb, Fk, snr2, snr3))
     if not len(ip):
