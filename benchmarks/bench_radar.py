@@ -70,10 +70,10 @@ def no_mirrors(folder: Path) -> str:
 
 
 def bench(name: str, frames: int = 400, measurement: str = "points", n: int = 12,
-          templates: str = "grid", fixtures: bool = False) -> dict:
+          templates: str = "grid", fixtures: tuple = ()) -> dict:
     spec = preset(name)
     if fixtures:
-        spec = dataclasses.replace(spec, fixtures=FIXTURES)
+        spec = dataclasses.replace(spec, fixtures=fixtures)
     radar = Radar(spec, RadarSpec(measurement=measurement, vehicle_templates=templates),
                   placement_pose(spec, "entrance"), seed=1)
     scenes = [traffic(spec, n=n, seed=k) for k in range(8)]
@@ -103,20 +103,22 @@ def compare(name: str, frames: int = 200, rounds: int = 3) -> list[dict]:
     return [best["points"], best["array"], ratio]
 
 
-def compare_reflectors(name: str, measurement: str, frames: int = 200, rounds: int = 3
-                       ) -> dict:
-    """Issue 14: per_face templates with the box bodies' mirrors and the FIXTURES over
+def compare_reflectors(name: str, measurement: str, fixtures: tuple = FIXTURES,
+                       frames: int = 200, rounds: int = 3) -> dict:
+    """Issue 14: per_face templates with the box bodies' mirrors and ``fixtures`` over
     the same templates without either, ``rounds`` interleaved rounds (best counts)."""
     with tempfile.TemporaryDirectory() as d:
         plain = no_mirrors(Path(d))
         best = {}
         for _ in range(rounds):
-            for key, tpl, fx in (("without", plain, False), ("with", "per_face", True)):
+            for key, tpl, fx in (("without", plain, ()), ("with", "per_face", fixtures)):
                 r = bench(name, frames, measurement, templates=tpl, fixtures=fx)
                 if key not in best or r["ms_per_frame"] < best[key]["ms_per_frame"]:
                     best[key] = r
     return {"benchmark": "radar_reflectors", "preset": name, "measurement": measurement,
-            "vehicles": 12, "rounds": rounds, "fixtures": best["with"]["fixtures"],
+            "vehicles": 12, "rounds": rounds,
+            "fixture_kinds": "+".join(sorted({f["kind"] for f in fixtures})),
+            "fixtures": best["with"]["fixtures"],
             "ms_without": best["without"]["ms_per_frame"], "ms_with": best["with"]["ms_per_frame"],
             "with_over_without": round(best["with"]["ms_per_frame"]
                                        / best["without"]["ms_per_frame"], 2)}
@@ -124,9 +126,10 @@ def compare_reflectors(name: str, measurement: str, frames: int = 200, rounds: i
 
 if __name__ == "__main__":
     if "--reflectors" in sys.argv:
-        for name in ("straight", "curved"):
-            for mode in ("points", "array"):
-                print(json.dumps(compare_reflectors(name, mode)), flush=True)
+        for fx in (FIXTURES[:1], FIXTURES):     # jet fans; and a luminaire row too
+            for name in ("straight", "curved"):
+                for mode in ("points", "array"):
+                    print(json.dumps(compare_reflectors(name, mode, fx)), flush=True)
         sys.exit(0)
     for name in ("straight", "curved"):
         for row in compare(name):

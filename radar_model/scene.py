@@ -207,6 +207,31 @@ def segments_blocked(a: np.ndarray, b: np.ndarray, vehicles: np.ndarray,
     S = len(a)
     if S == 0 or len(vehicles) == 0:
         return np.zeros(S, bool)
+    if not USE_KERNELS:
+        return _segments_blocked_numpy(a, b, vehicles, eps, skip)
+    from ._scene_kernels import slab_any
+
+    h = vehicles["heading"]
+    names = vehicles.dtype.names or ()
+    own = (vehicles["owner"] if "owner" in names else np.arange(len(vehicles))).astype(np.int64)
+    sk = (np.full((S, 1), -2, np.int64) if skip is None
+          else np.ascontiguousarray(np.asarray(skip).reshape(S, -1), dtype=np.int64))
+    f8 = lambda x: np.ascontiguousarray(x, dtype=float)   # noqa: E731
+    return slab_any(f8(a), f8(b), f8(vehicles["x"]), f8(vehicles["y"]),
+                    f8(vehicles["height"] / 2), f8(np.cos(h)), f8(np.sin(h)),
+                    f8(vehicles["length"] / 2), f8(vehicles["width"] / 2),
+                    f8(vehicles["height"] / 2), own, sk, float(eps), PARALLEL_GUARD)
+
+
+#: False: segments_blocked runs the numpy reference below (the tests compare them).
+USE_KERNELS = True
+
+
+def _segments_blocked_numpy(a, b, vehicles, eps=SEGMENT_END_EPS, skip=None) -> np.ndarray:
+    """segments_blocked in numpy: dense over segments x boxes (the reference)."""
+    S = len(a)
+    if S == 0 or len(vehicles) == 0:
+        return np.zeros(S, bool)
     h = vehicles["heading"]
     cu, su = np.cos(h), np.sin(h)
     half = np.stack([vehicles["length"] / 2, vehicles["width"] / 2,

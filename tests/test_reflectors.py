@@ -310,3 +310,44 @@ def test_a_users_folder_replaces_only_its_own_classes(tmp_path):
 def test_a_fixture_outside_the_tunnel_is_refused(row, msg):
     with pytest.raises(ValueError, match=msg):
         TunnelSpec(600.0, fixtures=(row,))
+
+
+# -- the compiled slab test equals the numpy reference -------------------------------------
+
+
+def test_the_compiled_slab_test_equals_the_numpy_reference():
+    from radar_model import scene
+
+    rng = np.random.default_rng(7)
+    B, S = 30, 4000
+    boxes = np.zeros(B, [("x", "f8"), ("y", "f8"), ("heading", "f8"), ("length", "f8"),
+                         ("width", "f8"), ("height", "f8"), ("owner", "i8")])
+    boxes["x"], boxes["y"] = rng.uniform(0, 100, B), rng.uniform(-4, 4, B)
+    boxes["heading"] = rng.normal(0, 0.3, B)
+    boxes["length"], boxes["width"] = rng.uniform(2, 17, B), rng.uniform(1.5, 2.6, B)
+    boxes["height"], boxes["owner"] = rng.uniform(1.2, 4.2, B), rng.integers(0, 20, B)
+    a = np.column_stack([rng.uniform(-10, 110, S), rng.uniform(-5, 5, S), rng.uniform(0, 7, S)])
+    b = np.column_stack([rng.uniform(-10, 110, S), rng.uniform(-5, 5, S), rng.uniform(0, 7, S)])
+    b[:50] = a[:50]                                      # zero-length legs
+    b[50:100, 2] = a[50:100, 2]                          # level legs (the guard)
+    skip = rng.integers(-1, 20, (S, 2))
+    for sk in (None, skip[:, 0], skip):
+        got = scene.segments_blocked(a, b, boxes, skip=sk)
+        ref = scene._segments_blocked_numpy(a, b, boxes, skip=sk)
+        assert (got == ref).all() and 0.1 < ref.mean() < 0.9
+    # and on real frames: the radar's points are the same either way
+    v, radar = _mirror_case()
+    tunnel = TunnelSpec(600.0, fixtures=({"kind": "luminaire", "first_m": 6.0, "spacing_m": 12.0,
+                                           "lateral_m": 3.0},))
+    for r in (radar, Radar(tunnel, RadarSpec(vehicle_templates="per_face"),
+                           placement_pose(tunnel, "entrance"), seed=3)):
+        p1 = r.frame(v, 0.5).points
+        scene.USE_KERNELS = False
+        try:
+            p0 = r.frame(v, 0.5).points
+        finally:
+            scene.USE_KERNELS = True
+        assert len(p1) and len(p0) == len(p1)
+        for name in p1.dtype.names:
+            kind = p1.dtype[name].kind
+            assert np.array_equal(p0[name], p1[name], equal_nan=kind == "f"), name
