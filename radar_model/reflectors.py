@@ -35,7 +35,6 @@ tunnel fixtures as relay scatterers.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 

@@ -27,7 +27,9 @@ def main(folder: str) -> None:
     print("| scenario | " + " | ".join(METHODS) + " |")
     print("|---" * (len(METHODS) + 1) + "|")
     for name, m in runs.items():
-        print(f"| {name} | " + " | ".join(f"{m[k]['f1']:.3f}" for k in METHODS) + " |")
+        # F1 is undefined (None) where a method reported nothing and missed nothing
+        print(f"| {name} | " + " | ".join("-" if m[k]["f1"] is None else f"{m[k]['f1']:.3f}"
+                                          for k in METHODS) + " |")
     print()
     print("| method | precision | recall | F1 | occluded recall | occluded recall, with a "
           "ghost path |")
