@@ -436,12 +436,30 @@ class Radar:
         loss, loss_rt = np.zeros(len(f)), np.zeros(len(f))
         arc_radius = self.tunnel.radius_m if focusing else None
         arc_width = self.tunnel.radius_m * self.tunnel.arc_span_rad
+        section = None
+        if focusing:     # the bounce in its segment's cross-section (walls.kirchhoff_d2)
+            j = fac.segment[f]
+            o, m, al = fac.seg_origin[j], fac.seg_left[j], fac.seg_along[j]
+            hc = self.tunnel.center_height_m
+            R = self.xyz
+
+            def lat(pt):
+                return (pt[..., 0] - o[:, 0]) * m[:, 0] + (pt[..., 1] - o[:, 1]) * m[:, 1]
+
+            qn = lat(q)
+            section = (lat(np.broadcast_to(R, q.shape)), np.full(len(f), R[2] - hc), lat(p),
+                       p[:, 2] - hc,
+                       (p[:, 0] - R[0]) * al[:, 0] + (p[:, 1] - R[1]) * al[:, 1],
+                       np.full(len(f), 0.5 * self.tunnel.arc_span_rad),
+                       np.arctan2(qn, q[:, 2] - hc))
         for sel, name, radius in ((~road, self.tunnel.wall_material, arc_radius),
                                   (road, "concrete", None)):
             if sel.any():
                 loss[sel], loss_rt[sel] = bounce_losses_db(
                     k[sel], fac.normal[f[sel]], fac.along[f[sel]], s1[sel], s2[sel], name,
-                    spec.carrier_hz, spec.polarization, radius, arc_width)
+                    spec.carrier_hz, spec.polarization, radius, arc_width,
+                    None if section is None or radius is None
+                    else tuple(x[sel] for x in section))
         return loss, loss_rt
 
     def _bounces(self, sc: Scatterers, ip, f, img, q, steps, clear) -> Bounces:

@@ -217,14 +217,102 @@ def divergence_factor(kappa, s1, s2, wavelength_m: float, aperture_m: float) -> 
     return np.where(kappa > 0, np.minimum(go, cap), 1.0)
 
 
+#: Near the caustic the divergence factor is the Kirchhoff integral's (kirchhoff_d2):
+#: where geometrical optics gives D^2 above this. Below it GO is within 2 % of the
+#: integral (tests/test_walls.py), and the integral is the costlier of the two.
+CAUSTIC_GO_D2 = 2.0
+#: The integral's window: this many of the smallest of the Fresnel, Airy and quartic
+#: scales either side of the specular point, tapered (Tukey, the outer quarter).
+KIRCHHOFF_SCALES = 4.0
+#: Samples over the window; with 4 scales the phase changes <= pi / 4 a step at its
+#: edges.
+KIRCHHOFF_SAMPLES = 257
+
+
+def _section_path(phi, nR, zR, nP, zP, xtot, a):
+    """Path length R -> X(phi) -> P over the cylinder's generator through X(phi) =
+    (a sin phi, a cos phi) in the cross-section (lateral n, height z from the centre):
+    the axially stationary one, sqrt(xtot^2 + (dR + dP)^2) (a straight cylinder unfolds
+    along its axis), and dR, dP the cross-section distances."""
+    xn, xz = a * np.sin(phi), a * np.cos(phi)
+    dR = np.hypot(nR - xn, zR - xz)
+    dP = np.hypot(nP - xn, zP - xz)
+    return np.sqrt(xtot ** 2 + (dR + dP) ** 2), dR, dP
+
+
+def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
+    """(K,) power of a bounce off the circular cross-section relative to a flat mirror,
+    from the Kirchhoff integral over the arc angle phi (module docstring 4): the axial
+    coordinate by stationary phase per phi (_section_path; its amplitude 1 / sqrt of the
+    path's second axial derivative, (D / Phi)^3 (1 / dR + 1 / dP)), the angle
+    numerically over KIRCHHOFF_SCALES of the smallest of the Fresnel, Airy and quartic
+    scales either side of the exact specular angle (Newton from ``phi_guess``), within
+    the lit arc |phi| <= ``arc_half``. The flat mirror: the tangent plane's stationary-
+    phase value. Cross-section coordinates from the circle's centre, m (K,) each; xtot
+    (K,) the axial distance R to P."""
+    k = 2 * np.pi / wavelength_m
+    nR, zR, nP, zP, xtot = (np.asarray(v, float) for v in (nR, zR, nP, zP, xtot))
+    arc_half = np.broadcast_to(np.asarray(arc_half, float), nR.shape)
+    f = lambda ph: _section_path(ph, nR, zR, nP, zP, xtot, a)[0]   # noqa: E731
+    phi = np.asarray(phi_guess, float).copy()
+    h = 1e-4
+    for _ in range(4):                      # the exact circle's specular angle
+        fp, f0, fm = f(phi + h), f(phi), f(phi - h)
+        d2 = (fp - 2 * f0 + fm) / h ** 2
+        step = -((fp - fm) / (2 * h)) / np.where(np.abs(d2) > 1e-12, d2, 1e-12)
+        phi = phi + np.clip(step, -0.05, 0.05)
+    h = 2e-3
+    v = [f(phi + j * h) for j in (-2, -1, 0, 1, 2)]
+    d2 = (v[3] - 2 * v[2] + v[1]) / h ** 2
+    d3 = (v[4] - 2 * v[3] + 2 * v[1] - v[0]) / (2 * h ** 3)
+    d4 = (v[4] - 4 * v[3] + 6 * v[2] - 4 * v[1] + v[0]) / h ** 4
+    tiny = 1e-300
+    scale = np.minimum.reduce([np.sqrt(2 * np.pi / (k * np.maximum(np.abs(d2), tiny))),
+                               np.cbrt(12 * np.pi / (k * np.maximum(np.abs(d3), tiny))),
+                               (48 * np.pi / (k * np.maximum(np.abs(d4), tiny))) ** 0.25])
+    w = np.minimum(KIRCHHOFF_SCALES * scale, arc_half)
+    lo = np.maximum(phi - w, -arc_half)
+    hi = np.minimum(phi + w, arc_half)
+    u = np.linspace(0.0, 1.0, KIRCHHOFF_SAMPLES)
+    grid = lo[:, None] + (hi - lo)[:, None] * u[None, :]            # (K, N)
+    path, dR, dP = _section_path(grid, nR[:, None], zR[:, None], nP[:, None], zP[:, None],
+                                 xtot[:, None], a)
+    D = dR + dP
+    amp = 1.0 / np.sqrt((D / path) ** 3 * (1 / dR + 1 / dP))
+    edge = np.minimum(u, 1 - u) / 0.25                             # Tukey taper
+    taper = np.where(edge >= 1, 1.0, np.sin(0.5 * np.pi * np.clip(edge, 0, 1)) ** 2)
+    ph0 = f(phi)
+    integrand = amp * taper * np.exp(-1j * k * (path - ph0[:, None]))
+    dphi = (hi - lo) / (KIRCHHOFF_SAMPLES - 1)
+    curved = np.abs(np.sum(integrand, axis=1) * dphi * a)
+    # the flat mirror: the tangent line at phi, its stationary-phase integral
+    xn, xz = a * np.sin(phi), a * np.cos(phi)
+    tn, tz = np.cos(phi), -np.sin(phi)
+
+    def flat(t):
+        pn, pz = xn + t * tn, xz + t * tz
+        dr, dp = np.hypot(nR - pn, zR - pz), np.hypot(nP - pn, zP - pz)
+        return np.sqrt(xtot ** 2 + (dr + dp) ** 2), dr, dp
+
+    ht = 1e-3
+    ft0, dr0, dp0 = flat(0.0)
+    fd2 = (flat(ht)[0] - 2 * ft0 + flat(-ht)[0]) / ht ** 2
+    amp0 = 1.0 / np.sqrt(((dr0 + dp0) / ft0) ** 3 * (1 / dr0 + 1 / dp0))
+    flat_abs = amp0 * np.sqrt(2 * np.pi / (k * np.maximum(fd2, tiny)))
+    return (curved / flat_abs) ** 2
+
+
 def bounce_losses_db(k, normal, axis, s1, s2, material_name: str, carrier_hz: float,
                      polarization: str, radius_m: float | None,
-                     aperture_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     aperture_m: float | None = None, section=None
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """(K,) power loss of each bounce and (K,) of an order-3 path's two bounces at it
     together (docstring 5), dB (module docstring): Fresnel with polarisation, roughness,
     and (radius_m not None: a curved facet of that cross-section radius, its lit arc
-    ``aperture_m`` wide) the divergence factor. Negative where focusing outweighs the
-    reflection loss."""
+    ``aperture_m`` wide) the divergence factor. ``section``: (nR, zR, nP, zP, xtot,
+    arc_half, phi) per bounce (kirchhoff_d2's arguments), to take the Kirchhoff
+    integral where geometrical optics gives more than CAUSTIC_GO_D2. Negative where
+    focusing outweighs the reflection loss."""
     mat = material(material_name)
     wl = 299_792_458.0 / carrier_hz
     eps = None if mat.abcd is None else itu_permittivity(carrier_hz, mat.abcd)
@@ -234,8 +322,15 @@ def bounce_losses_db(k, normal, axis, s1, s2, material_name: str, carrier_hz: fl
     sin_psi = np.clip(-np.einsum("ij,ij->i", k, n), 0.0, 1.0)
     f = roughness_factor(sin_psi, mat.roughness_rms_m, wl)
     if radius_m is not None:
-        f = f * divergence_factor(focusing_curvature(k, n, axis, radius_m), s1, s2, wl,
-                                  aperture_m)
+        d2 = divergence_factor(focusing_curvature(k, n, axis, radius_m), s1, s2, wl,
+                               aperture_m)
+        near = np.flatnonzero(d2 > CAUSTIC_GO_D2) if section is not None else []
+        if len(near):
+            nR, zR, nP, zP, xtot, arc_half, phi = (np.asarray(x) for x in section)
+            d2 = d2.copy()
+            d2[near] = kirchhoff_d2(nR[near], zR[near], nP[near], zP[near], xtot[near],
+                                    radius_m, arc_half[near], wl, phi[near])
+        f = f * d2
     p1 = (one.real ** 2 + one.imag ** 2) * f
     p2 = (rt.real ** 2 + rt.imag ** 2) * f * f
     return (-10 * np.log10(np.maximum(p1, 1e-30)), -10 * np.log10(np.maximum(p2, 1e-30)))

@@ -258,6 +258,68 @@ def test_the_focusing_against_a_kirchhoff_integral_over_the_arc():
     assert kirchhoff <= cap and kirchhoff > 0.1 * cap, (kirchhoff, cap)
 
 
+def _kirchhoff_general_d2(S, T, a, hc, span_rad, n=40001):
+    """A bounce off the exact cylinder (axis x, centre height hc, radius a) between 3D
+    points S and T, relative to the tangent plane at its specular point: the Kirchhoff
+    integral over the whole lit arc |phi| <= span/2 (soft taper at its ends), the axial
+    coordinate by stationary phase per angle from the exact 3D path lengths (Newton on
+    x), as _kirchhoff_crown_d2; the tangent plane's integral the same way."""
+    k = 2 * math.pi / LAM
+    S, T = np.asarray(S, float), np.asarray(T, float)
+
+    def total(M):
+        return np.linalg.norm(M - S, axis=-1) + np.linalg.norm(M - T, axis=-1)
+
+    def integral(points, weights):
+        X = np.zeros(len(weights)) + 0.5 * (S[0] + T[0])
+        h = 1e-3
+        for _ in range(60):         # Newton, steps clipped (the path is convex in x)
+            f0, fp, fm = total(points(X)), total(points(X + h)), total(points(X - h))
+            curv = np.maximum((fp - 2 * f0 + fm) / h ** 2, 1e-9)
+            X = X - np.clip((fp - fm) / (2 * h) / curv, -5.0, 5.0)
+        f0, h = total(points(X)), 1e-2
+        amp = np.sqrt(2 * math.pi / (k * (total(points(X + h)) - 2 * f0 + total(points(X - h)))
+                                     / h ** 2))
+        return np.sum(amp * weights * np.exp(-1j * k * f0)), f0
+
+    phi = np.linspace(-span_rad / 2, span_rad / 2, n)
+    taper = np.exp(-(phi / (0.45 * span_rad)) ** 16)
+    arc = lambda X: np.stack([X, a * np.sin(phi), hc + a * np.cos(phi)], -1)   # noqa: E731
+    curved, path = integral(arc, taper * a * (phi[1] - phi[0]))
+    p0 = phi[np.argmin(path)]                           # the specular angle
+    t = np.linspace(-3.0, 3.0, n)       # +-3 m: ~10 Fresnel zones, clear of a wall radar
+    x0 = np.array([a * math.sin(p0), hc + a * math.cos(p0)])
+    tau = np.array([math.cos(p0), -math.sin(p0)])
+    plane = lambda X: np.stack([X, x0[0] + t * tau[0], x0[1] + t * tau[1]], -1)  # noqa: E731
+    flat, _ = integral(plane, np.exp(-(t / 2.7) ** 16) * (t[1] - t[0]))
+    return abs(curved / flat) ** 2
+
+
+@pytest.mark.parametrize("S, T", [
+    ((0.0, 0.0, 5.1), (80.0, -2.0, 0.5)),        # axis mount, a car's bumper: near the caustic
+    ((0.0, 0.0, 5.1), (120.0, 2.0, 0.05)),       # a road-fold centre
+    ((0.0, -3.6, 5.1), (100.0, 2.0, 0.5)),       # wall mount
+    ((0.0, 0.0, 5.1), (60.0, 1.8, 1.5)),         # off the caustic
+])
+def test_the_caustic_focusing_is_the_kirchhoff_integral(S, T):
+    """walls.kirchhoff_d2 (a window of a few Fresnel/Airy/quartic scales, 257 samples,
+    the unfolded axial path) against the brute-force integral over the whole lit arc
+    (40001 samples, 3D Newton per angle), within 0.5 dB; off the caustic both are the
+    geometrical-optics value."""
+    a, hc = 5.5, 1.6
+    span = 2 * math.pi - 2 * math.acos(hc / a)
+    ref = _kirchhoff_general_d2(S, T, a, hc, span)
+    S, T = np.array(S), np.array(T)
+    # the specular angle by brute force, for the guess
+    phi = np.linspace(-span / 2, span / 2, 20001)
+    d = (np.hypot(S[1] - a * np.sin(phi), S[2] - hc - a * np.cos(phi))
+         + np.hypot(T[1] - a * np.sin(phi), T[2] - hc - a * np.cos(phi)))
+    got = walls.kirchhoff_d2(np.array([S[1]]), np.array([S[2] - hc]), np.array([T[1]]),
+                             np.array([T[2] - hc]), np.array([T[0] - S[0]]), a, span / 2, LAM,
+                             np.array([phi[np.argmin(d)]]))[0]
+    assert abs(10 * math.log10(got / ref)) < 0.5, (got, ref)
+
+
 def _reflect_field(E, k, n, g_te, g_tm):
     """(From review rev14a.) The reflected field vector of a plane wave (field E,
     direction k) off a plane of unit normal n: TE / TM components (basis e_s = k x n,
@@ -370,6 +432,21 @@ def test_a_radar_with_physical_walls_loses_per_bounce_what_its_geometry_says(nam
         kap = walls.focusing_curvature(ray, nrm, fac.along[c.facet[k]], tunnel.radius_m)
         d2 = walls.divergence_factor(kap, s1, s2, LAM, tunnel.radius_m * tunnel.arc_span_rad)
         assert (d2 > 1.0).mean() > 0.5                           # the roof focuses
+        # near the caustic, the Kirchhoff integral in the bounce's segment cross-section
+        near = np.flatnonzero(d2 > walls.CAUSTIC_GO_D2)
+        if len(near):
+            j = fac.segment[c.facet[k][near]]
+            o, m, al = fac.seg_origin[j], fac.seg_left[j], fac.seg_along[j]
+            P = sc.xyz[c.sc[k][near]]
+            R, hc = radar.xyz, tunnel.center_height_m
+            qq = q[near]
+            d2[near] = walls.kirchhoff_d2(
+                (R[0] - o[:, 0]) * m[:, 0] + (R[1] - o[:, 1]) * m[:, 1], np.full(len(near), R[2] - hc),
+                (P[:, 0] - o[:, 0]) * m[:, 0] + (P[:, 1] - o[:, 1]) * m[:, 1], P[:, 2] - hc,
+                (P[:, 0] - R[0]) * al[:, 0] + (P[:, 1] - R[1]) * al[:, 1], tunnel.radius_m,
+                tunnel.arc_span_rad / 2, LAM,
+                np.arctan2((qq[:, 0] - o[:, 0]) * m[:, 0] + (qq[:, 1] - o[:, 1]) * m[:, 1],
+                           qq[:, 2] - hc))
         loss = (-20 * np.log10(abs(walls.fresnel_coefficient(ray, nrm, eps, "V")))
                 + 10 * g / math.log(10) - 10 * np.log10(d2))
         if order == 2:
