@@ -342,7 +342,9 @@ class Radar:
                 parts.append(order3_paths(sc, sc.mirrors, self.spec, specular=True))
             if 2 in orders:
                 parts.append(order2_paths(sc, sc.mirrors, self.spec, specular=True))
-        parts.extend(p for p in sc.relays if int(p.order[0]) in orders) if sc.relays else None
+        for p in sc.relays:
+            if int(p.order[0]) in orders:
+                parts.append(p)
         return Paths.concat(parts)
 
     def propagate(self, vehicles: np.ndarray) -> tuple[Scatterers, Bounces | None]:

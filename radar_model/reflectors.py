@@ -18,6 +18,10 @@ tunnel fixtures as relay scatterers.
    focusing) whatever RadarSpec.wall_reflection says: a metal panel has no
    "constant" of the tunnel's lining.
 
+   Not modelled (both reflectors): a vehicle has centres only on the faces that face
+   the radar (radar_model/scene.py), so a mirror or fixture that lights its other side
+   finds none there, and such ghosts are undercounted (review rev14b).
+
 2. Fixtures (jet fans, luminaires: sumo_networks.spec.Fixture) as Mosaic's quasi-
    omnidirectional relay reflectors (Mosaic Section 2.4, Eq. 1): a point F that
    re-radiates what reaches it with a bistatic RCS sigma_F over every direction the
@@ -42,9 +46,13 @@ from .constants import C4PI_DB, SURFACE_OFFSET_M
 from .scene import aspect_gain, segments_blocked
 from .walls import bounce_losses_db
 
-#: A fixture pair is kept only where its order-2 SNR before fluctuation could reach
-#: this far below the detection threshold (a Swerling I draw exceeds its mean by
-#: 10 dB with probability e^-10 = 4.5e-5): the occlusion test is spent only on the rest.
+#: A fixture pair is kept only where its mean SNR reaches this far below the floor (the
+#: points mode's threshold, the array mode's path floor): the occlusion test is spent
+#: only on the rest. A tolerance, not a bound: a Swerling I draw exceeds its mean by 10
+#: dB with probability e^-10 = 4.5e-5, but the array mode's road lobing can add up to
+#: (1 + |Gamma|)^4, +7.7 dB at 100 m (review rev14b: in a 40-vehicle frame with
+#: luminaires, of 10,438 culled paths none would have reached the -20 dB path floor
+#: without a draw; 10 came within 5 dB of it).
 FIXTURE_MARGIN_DB = 10.0
 
 

@@ -92,7 +92,7 @@ def load_template(path: Path, vclass: str) -> Template:
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise TemplateError(f"{path}: cannot read: {exc}") from None
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
@@ -100,6 +100,8 @@ def load_template(path: Path, vclass: str) -> Template:
     cls = VEHICLE_CLASSES[vclass]
     height = cls.height_m
     boxes = []
+    if not isinstance(data.get("box", []), list):
+        _fail(path, "box", "must be a list of [[box]] tables")
     for i, b in enumerate(data.get("box", [])):
         f = f"box[{i}]"
         if not isinstance(b, dict) or set(b) - _BOX_KEYS or not {"u_from", "u_to", "top_m"} <= set(b):
@@ -108,7 +110,10 @@ def load_template(path: Path, vclass: str) -> Template:
         hi = _num(path, f + ".u_to", b["u_to"], -0.5, 0.5)
         if hi <= lo:
             _fail(path, f + ".u_to", f"must exceed u_from = {lo}, got {hi}")
-        boxes.append((lo, hi, _num(path, f + ".top_m", b["top_m"], 0.0, height)))
+        top = _num(path, f + ".top_m", b["top_m"], 0.0, height)
+        if top <= 0:
+            _fail(path, f + ".top_m", f"must be > 0, got {top}")
+        boxes.append((lo, hi, top))
     if not boxes:
         boxes = [(-0.5, 0.5, height)]
     boxes = np.array(boxes)
@@ -121,23 +126,26 @@ def load_template(path: Path, vclass: str) -> Template:
         if not isinstance(rows, list) or not rows:
             _fail(path, face, "needs at least one [[" + face + "]] centre")
         total = 10 ** (_num(path, f"total_rcs_dbsm.{face}", totals[face]) / 10)
-        arr = []
+        arr, seen = [], set()
         for i, r in enumerate(rows):
             f = f"{face}[{i}]"
             if not isinstance(r, dict) or set(r) != _CENTRE_KEYS:
                 _fail(path, f, f"needs exactly {', '.join(sorted(_CENTRE_KEYS))}, got "
                       f"{sorted(r) if isinstance(r, dict) else r!r}")
+            if not isinstance(r["name"], str) or not r["name"] or r["name"] in seen:
+                _fail(path, f + ".name", f"must be a name unique on its face, got {r['name']!r}")
+            seen.add(r["name"])
             u = _num(path, f + ".u", r["u"], -0.5, 0.5)
             v = _num(path, f + ".v", r["v"], -0.5, 0.5)
             z = _num(path, f + ".z_m", r["z_m"], 0.0, height)
             share = r["share"]
             if (isinstance(share, bool) or not isinstance(share, (int, float))
-                    or not math.isfinite(share) or share < 0):
-                _fail(path, f + ".share", f"an RCS share must be a number >= 0, got {share!r}")
+                    or not math.isfinite(share) or share <= 0):
+                _fail(path, f + ".share", f"an RCS share must be a number > 0, got {share!r}")
             u_box = -u if face == "rear" else u           # fraction towards the front
             if not ((boxes[:, 0] <= u_box) & (u_box <= boxes[:, 1])
                     & (z <= boxes[:, 2] + HEIGHT_TOL_M)).any():
-                _fail(path, f + ".z_m", f"centre {r['name']!r} at u = {u}, z = {z} m lies "
+                _fail(path, f + ".u, .z_m", f"centre {r['name']!r} at u = {u}, z = {z} m lies "
                       "outside every occlusion part ([[box]]) of the vehicle")
             arr.append((u, v, z, float(share)))
         arr = np.array(arr)
@@ -162,6 +170,15 @@ def load_template(path: Path, vclass: str) -> Template:
         z1 = _num(path, "mirror.z_to_m", m["z_to_m"], 0.0, height)
         if hi <= lo or z1 <= z0:
             _fail(path, "mirror", f"needs u_from < u_to and z_from_m < z_to_m, got {m!r}")
+        # the panel must be the vehicle's body: inside the parts over its whole length
+        edges = np.unique(np.concatenate([[lo, hi], boxes[:, :2].ravel()]))
+        edges = edges[(edges >= lo) & (edges <= hi)]
+        mids = 0.5 * (edges[1:] + edges[:-1])
+        covered = [((boxes[:, 0] <= x) & (x <= boxes[:, 1]) & (z1 <= boxes[:, 2] + HEIGHT_TOL_M)
+                    ).any() for x in mids]
+        if not all(covered):
+            _fail(path, "mirror", f"the panel u {lo}..{hi}, z {z0}..{z1} m is not inside the "
+                  "vehicle's occlusion parts ([[box]]) everywhere")
         mirror = Mirror(lo, hi, z0, z1, str(m["material"]))
     boxes.setflags(write=False)
     return Template(vclass, centres, names, boxes, mirror, str(path))
@@ -171,7 +188,9 @@ def load_template(path: Path, vclass: str) -> Template:
 def template_set(source: str) -> dict[str, Template] | None:
     """The templates of RadarSpec.vehicle_templates ``source`` by class, or None for
     "grid". A folder's <class>.toml files replace the shipped ones (TemplateError for
-    a file that names no class or fails load_template); a missing folder fails."""
+    a file that names no class or fails load_template); a missing folder fails. Read
+    once per process and source string (a scenario's relative folder is resolved
+    against the scenario's own folder first, twin/scenario.py)."""
     if source == "grid":
         return None
     out = {c: load_template(TEMPLATE_DIR / f"{c}.toml", c) for c in VEHICLE_CLASSES}

@@ -231,8 +231,10 @@ def _finite_positive(name: str, value: float) -> None:
 #: of Mosaic's small metal sign (20-36 m): (28/49)^4 = -9.7 dB, -23.2 dBsm; 0.3 m below
 #: the roof (assumed). Both are quasi-omni over the paths' directions (assumed; Mosaic
 #: measures >= 45 deg fields of view for such reflectors).
-FIXTURE_KINDS: dict[str, tuple[float, float]] = {"jet_fan": (-23.6, 0.875),
-                                                 "luminaire": (-23.2, 0.3)}
+#: The third number: the fixture's half-size, m, the least clearance from the wall (the
+#: fan's radius; a luminaire housing ~0.3 m deep, assumed).
+FIXTURE_KINDS: dict[str, tuple[float, float, float]] = {"jet_fan": (-23.6, 0.875, 0.625),
+                                                        "luminaire": (-23.2, 0.3, 0.15)}
 #: Most fixtures a tunnel may hold: one every metre of the longest tunnel.
 MAX_FIXTURES = 10_000
 
@@ -385,11 +387,13 @@ class TunnelSpec:
                                  f"{self.length_m}] (inside the tunnel), got {f.first_m}")
             z = f.height_in(self.radius_m, self.center_height_m)
             r = math.hypot(f.lateral_m, z - self.center_height_m)
-            if not (z > 0 and r < self.radius_m):      # NaN fails too
+            half = FIXTURE_KINDS[f.kind][2]
+            if not (z > half and r + half <= self.radius_m):      # NaN fails too
                 raise ValueError(
                     f"TunnelSpec.{where}: the fixture at lateral_m = {f.lateral_m}, height_m "
                     f"= {z:.2f} is outside the tunnel's cross-section (radius {self.radius_m} "
-                    f"m about height {self.center_height_m} m, above the road)")
+                    f"m about height {self.center_height_m} m, above the road, with its "
+                    f"half-size {half} m of clearance)")
             total += int((self.length_m - f.first_m) // f.spacing_m) + 1
             rows.append(f)
         if total > MAX_FIXTURES:

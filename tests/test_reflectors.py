@@ -250,7 +250,7 @@ def _copy(tmp_path, cls="car"):
 @pytest.mark.parametrize("edit, field, what", [
     (("u = 0.5\nv = 0.0\nz_m = 0.05", "u = 0.7\nv = 0.0\nz_m = 0.05"), r"front\[0\]\.u", "in"),
     (("z_m = 0.05", "z_m = 1.9"), r"front\[0\]\.z_m", "in"),
-    (("share = 0.20", "share = -0.20"), r"front\[0\]\.share", ">= 0"),
+    (("share = 0.20", "share = -0.20"), r"front\[0\]\.share", "> 0"),
     (("share = 0.20", "share = 0.25"), r"front\[\*\]\.share", "sum to 1"),
     (("\ntotal_rcs_dbsm =", "\ntotal_rcs ="), "total_rcs", "unknown key"),
 ])
@@ -271,8 +271,8 @@ def test_a_flatbed_centre_above_its_deck_behind_the_cab_is_outside_its_box(tmp_p
     old = "z_m = 1.30        # fold line at deck level"
     assert old in text
     f.write_text(text.replace(old, "z_m = 2.00        # fold line at deck level"))
-    with pytest.raises(TemplateError, match=r"flatbed\.toml: rear\[7\]\.z_m: .*outside every "
-                                            r"occlusion part"):
+    with pytest.raises(TemplateError, match=r"flatbed\.toml: rear\[7\]\.u, \.z_m: .*outside "
+                                            r"every occlusion part"):
         load_template(f, "flatbed")
 
 
@@ -351,3 +351,78 @@ def test_the_compiled_slab_test_equals_the_numpy_reference():
         for name in p1.dtype.names:
             kind = p1.dtype[name].kind
             assert np.array_equal(p0[name], p1[name], equal_nan=kind == "f"), name
+
+
+# -- review rev14b: the rules each mutation broke unnoticed ---------------------------------
+
+
+def test_fixture_relays_reach_centres_inside_the_envelope_and_need_the_direct_leg():
+    # the fan just beyond the truck's front (x = 58): it sees over the truck to the
+    # hidden car's rear (x = 59.75) and the other car's
+    tunnel = TunnelSpec(600.0, fixtures=({"kind": "jet_fan", "first_m": 58.5, "spacing_m": 500.0,
+                                           "rcs_dbsm": 30.0},))
+    # a car hidden behind a box truck (its direct legs blocked), another in view
+    v = vehicles([("t", "box_truck", 52.0, 2.0, 0.0, 20.0), ("hid", "car", 62.0, 2.0, 0.0, 20.0),
+                  ("see", "car", 70.0, -2.0, 0.0, 20.0)])
+    radar = Radar(tunnel, RadarSpec(ideal=True, vehicle_templates="per_face"),
+                  placement_pose(tunnel, "entrance"))
+    sc, bn = radar.propagate(v)
+    paths = radar.paths(sc, bn)
+    rel = paths.reflector == "fixture:0"
+    # order 2 uses the direct leg R-P: none for a blocked centre, order 3 does not
+    assert not (rel & (paths.order == 2) & sc.blocked[paths.sc]).any()
+    assert (rel & (paths.order == 3) & sc.blocked[paths.sc]).any()
+    # the wheel houses sit inside the car's envelope (|v| = 0.45 W): F-P may cross it
+    c = sc.owner[paths.sc] == 2
+    P = sc.xyz[paths.sc]
+    inside = np.abs(P[:, 1] - (-2.0)) < 0.9 - 1e-6
+    inside &= np.abs(P[:, 0] - 70.0) < 2.25 - 1e-6
+    assert (rel & c & inside).any()
+
+
+def test_a_truck_side_ghost_needs_its_specular_point_on_the_panel():
+    """A truck near the radar (panel x 10-19.48 m behind its cab, 1.2-4.0 m high) and a
+    car at the right lane's edge: by hand, some of the car's centres have their
+    specular point in the side plane above the body (t < 0.3, Q higher than 4 m) or on
+    the cab; every bounce kept is on the panel, and exactly those by hand."""
+    v = vehicles([("truck", "box_truck", 16.0, 3.0, 0.0, 20.0), ("car", "car", 60.0, -2.5, 0.0, 25.0)])
+    radar = Radar(TUNNEL, RadarSpec(ideal=True, vehicle_templates="per_face"),
+                  placement_pose(TUNNEL, "entrance"))
+    sc, _ = radar.propagate(v)
+    mb = sc.mirrors
+    R, plane_y = radar.xyz, 3.0 - 2.55 / 2
+    P = sc.xyz[sc.owner == 1]
+    img = P.copy()
+    img[:, 1] = 2 * plane_y - P[:, 1]
+    t = (plane_y - R[1]) / (img[:, 1] - R[1])
+    Q = R + t[:, None] * (img - R)
+    on_x = (Q[:, 0] >= 10.0) & (Q[:, 0] <= 16.0 + 0.29 * 12)
+    on_z = (Q[:, 2] >= 1.2) & (Q[:, 2] <= 4.0)
+    assert (on_x & ~on_z).any() and (on_z & ~on_x).any()         # both bounds matter
+    assert mb is not None and len(mb.ip) == int((on_x & on_z).sum()) > 0
+    np.testing.assert_allclose(np.sort(mb.q[:, 2]), np.sort(Q[on_x & on_z, 2]), atol=1e-9)
+
+
+@pytest.mark.parametrize("edit, field", [
+    (("u = 0.5\nv = 0.0\nz_m = 0.05", "u = false\nv = 0.0\nz_m = 0.05"), r"front\[0\]\.u"),
+    (('name = "headlamp_right"', 'name = "headlamp_left"'), r"front\[3\]\.name"),
+    (("share = 0.20", "share = 0.0"), r"front\[0\]\.share"),
+])
+def test_booleans_duplicate_names_and_zero_shares_are_refused(tmp_path, edit, field):
+    d, f = _copy(tmp_path)
+    text = f.read_text()
+    assert edit[0] in text
+    f.write_text(text.replace(edit[0], edit[1], 1))
+    with pytest.raises(TemplateError, match=rf"car\.toml: {field}"):
+        load_template(f, "car")
+
+
+def test_a_mirror_over_the_empty_deck_and_a_non_utf8_file_are_refused(tmp_path):
+    d, f = _copy(tmp_path, "flatbed")
+    f.write_text(f.read_text() + '\n[mirror]\nu_from = -0.5\nu_to = 0.2\nz_from_m = 1.5\n'
+                 'z_to_m = 3.2\nmaterial = "steel"\n')
+    with pytest.raises(TemplateError, match=r"flatbed\.toml: mirror: the panel .* not inside"):
+        load_template(f, "flatbed")
+    f.write_bytes(b"\xff\xfe\x00")
+    with pytest.raises(TemplateError, match=r"flatbed\.toml: cannot read"):
+        load_template(f, "flatbed")
