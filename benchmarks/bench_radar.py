@@ -70,11 +70,12 @@ def no_mirrors(folder: Path) -> str:
 
 
 def bench(name: str, frames: int = 400, measurement: str = "points", n: int = 12,
-          templates: str = "grid", fixtures: tuple = ()) -> dict:
+          templates: str = "grid", fixtures: tuple = (), walls: str = "constant") -> dict:
     spec = preset(name)
     if fixtures:
         spec = dataclasses.replace(spec, fixtures=fixtures)
-    radar = Radar(spec, RadarSpec(measurement=measurement, vehicle_templates=templates),
+    radar = Radar(spec, RadarSpec(measurement=measurement, vehicle_templates=templates,
+                                  wall_reflection=walls),
                   placement_pose(spec, "entrance"), seed=1)
     scenes = [traffic(spec, n=n, seed=k) for k in range(8)]
     radar.frame(scenes[0], 0.0)
@@ -124,7 +125,31 @@ def compare_reflectors(name: str, measurement: str, fixtures: tuple = FIXTURES,
                                        / best["without"]["ms_per_frame"], 2)}
 
 
+def compare_walls(name: str, measurement: str, templates: str = "grid", frames: int = 200,
+                  rounds: int = 3) -> dict:
+    """Issue 14: wall_reflection "physical" (Fresnel, roughness, focusing with the
+    Kirchhoff integral near the caustic) over "constant", interleaved rounds."""
+    best = {}
+    for _ in range(rounds):
+        for w in ("constant", "physical"):
+            r = bench(name, frames, measurement, templates=templates, walls=w)
+            if w not in best or r["ms_per_frame"] < best[w]["ms_per_frame"]:
+                best[w] = r
+    return {"benchmark": "radar_walls", "preset": name, "measurement": measurement,
+            "templates": templates, "vehicles": 12, "rounds": rounds,
+            "ms_constant": best["constant"]["ms_per_frame"],
+            "ms_physical": best["physical"]["ms_per_frame"],
+            "physical_over_constant": round(best["physical"]["ms_per_frame"]
+                                            / best["constant"]["ms_per_frame"], 2)}
+
+
 if __name__ == "__main__":
+    if "--walls" in sys.argv:
+        for tpl in ("grid", "per_face"):
+            for name in ("straight", "curved"):
+                for mode in ("points", "array"):
+                    print(json.dumps(compare_walls(name, mode, tpl)), flush=True)
+        sys.exit(0)
     if "--reflectors" in sys.argv:
         for fx in (FIXTURES[:1], FIXTURES):     # jet fans; and a luminaire row too
             for name in ("straight", "curved"):

@@ -224,9 +224,10 @@ CAUSTIC_GO_D2 = 2.0
 #: The integral's window: this many of the smallest of the Fresnel, Airy and quartic
 #: scales either side of the specular point, tapered (Tukey, the outer quarter).
 KIRCHHOFF_SCALES = 4.0
-#: Samples over the window; with 4 scales the phase changes <= pi / 4 a step at its
-#: edges.
-KIRCHHOFF_SAMPLES = 257
+#: Samples over the window; with 4 scales the phase changes <= pi / 2 a step at its
+#: tapered edges. 129 keep every test within 0.5 dB of the brute-force integrals
+#: (97 do not: tests/test_walls.py).
+KIRCHHOFF_SAMPLES = 129
 
 
 def _section_path(phi, nR, zR, nP, zP, xtot, a):
@@ -238,6 +239,25 @@ def _section_path(phi, nR, zR, nP, zP, xtot, a):
     dR = np.hypot(nR - xn, zR - xz)
     dP = np.hypot(nP - xn, zP - xz)
     return np.sqrt(xtot ** 2 + (dR + dP) ** 2), dR, dP
+
+
+#: False: kirchhoff_d2 sums in numpy (_kirchhoff_sum_numpy, the reference).
+USE_KERNELS = True
+
+
+def _kirchhoff_sum_numpy(lo, hi, nR, zR, nP, zP, xtot, a, k, ph0) -> np.ndarray:
+    """kirchhoff_d2's curved integral in numpy (the compiled kernel's reference)."""
+    u = np.linspace(0.0, 1.0, KIRCHHOFF_SAMPLES)
+    grid = lo[:, None] + (hi - lo)[:, None] * u[None, :]            # (K, N)
+    path, dR, dP = _section_path(grid, nR[:, None], zR[:, None], nP[:, None], zP[:, None],
+                                 xtot[:, None], a)
+    D = dR + dP
+    amp = 1.0 / np.sqrt((D / path) ** 3 * (1 / dR + 1 / dP))
+    edge = np.minimum(u, 1 - u) / 0.25                             # Tukey taper
+    taper = np.where(edge >= 1, 1.0, np.sin(0.5 * np.pi * np.clip(edge, 0, 1)) ** 2)
+    integrand = amp * taper * np.exp(-1j * k * (path - ph0[:, None]))
+    dphi = (hi - lo) / (KIRCHHOFF_SAMPLES - 1)
+    return np.abs(np.sum(integrand, axis=1) * dphi * a)
 
 
 def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
@@ -273,18 +293,15 @@ def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
     w = np.minimum(KIRCHHOFF_SCALES * scale, arc_half)
     lo = np.maximum(phi - w, -arc_half)
     hi = np.minimum(phi + w, arc_half)
-    u = np.linspace(0.0, 1.0, KIRCHHOFF_SAMPLES)
-    grid = lo[:, None] + (hi - lo)[:, None] * u[None, :]            # (K, N)
-    path, dR, dP = _section_path(grid, nR[:, None], zR[:, None], nP[:, None], zP[:, None],
-                                 xtot[:, None], a)
-    D = dR + dP
-    amp = 1.0 / np.sqrt((D / path) ** 3 * (1 / dR + 1 / dP))
-    edge = np.minimum(u, 1 - u) / 0.25                             # Tukey taper
-    taper = np.where(edge >= 1, 1.0, np.sin(0.5 * np.pi * np.clip(edge, 0, 1)) ** 2)
     ph0 = f(phi)
-    integrand = amp * taper * np.exp(-1j * k * (path - ph0[:, None]))
-    dphi = (hi - lo) / (KIRCHHOFF_SAMPLES - 1)
-    curved = np.abs(np.sum(integrand, axis=1) * dphi * a)
+    if USE_KERNELS:
+        from ._wall_kernels import kirchhoff_sum
+
+        c = lambda x: np.ascontiguousarray(x, dtype=float)   # noqa: E731
+        curved = kirchhoff_sum(c(lo), c(hi), c(nR), c(zR), c(nP), c(zP), c(xtot), float(a),
+                               float(k), c(ph0), KIRCHHOFF_SAMPLES)
+    else:
+        curved = _kirchhoff_sum_numpy(lo, hi, nR, zR, nP, zP, xtot, a, k, ph0)
     # the flat mirror: the tangent line at phi, its stationary-phase integral
     xn, xz = a * np.sin(phi), a * np.cos(phi)
     tn, tz = np.cos(phi), -np.sin(phi)

@@ -320,6 +320,19 @@ def test_the_caustic_focusing_is_the_kirchhoff_integral(S, T):
     assert abs(10 * math.log10(got / ref)) < 0.5, (got, ref)
 
 
+def test_the_crowns_caustic_is_the_kirchhoff_integral_not_the_bound():
+    """At the crown's caustic (s1 = s2 = a / sin psi) walls.kirchhoff_d2 is the
+    integral of _kirchhoff_crown_d2 within 0.5 dB; off it, both are the GO value."""
+    a, psi, span = 5.5, math.radians(4.7), 1.2
+    for s in (a / math.sin(psi), 40.0, 80.0):
+        z = a - s * math.sin(psi) - 0.0
+        got = walls.kirchhoff_d2(np.array([0.0]), np.array([z]), np.array([0.0]), np.array([z]),
+                                 np.array([2 * s * math.cos(psi)]), a, span / 2, LAM,
+                                 np.array([0.01]))[0]
+        ref = _kirchhoff_crown_d2(a, psi, s, s, span)
+        assert abs(10 * math.log10(got / ref)) < 0.5, (s, got, ref)
+
+
 def _reflect_field(E, k, n, g_te, g_tm):
     """(From review rev14a.) The reflected field vector of a plane wave (field E,
     direction k) off a plane of unit normal n: TE / TM components (basis e_s = k x n,
@@ -474,3 +487,20 @@ def test_a_bad_wall_reflection_is_one_line_naming_the_field():
         RadarSpec.from_dict({"wall_reflection": "ray-traced"})
     assert "\n" not in str(e.value)
     assert RadarSpec().wall_reflection == "constant"
+
+
+def test_the_compiled_kirchhoff_sum_equals_the_numpy_reference():
+    rng = np.random.default_rng(5)
+    K = 200
+    nR, zR = rng.uniform(-4, 4, K), rng.uniform(-1.5, 3.5, K)
+    nP, zP = rng.uniform(-4, 4, K), rng.uniform(-1.5, 0.5, K)
+    xtot = rng.uniform(20, 300, K)
+    phi = np.arctan2(0.5 * (nR + nP), 3.0)
+    got = walls.kirchhoff_d2(nR, zR, nP, zP, xtot, 5.5, 2.4, LAM, phi)
+    walls.USE_KERNELS = False
+    try:
+        ref = walls.kirchhoff_d2(nR, zR, nP, zP, xtot, 5.5, 2.4, LAM, phi)
+    finally:
+        walls.USE_KERNELS = True
+    np.testing.assert_allclose(got, ref, rtol=1e-9)
+    assert np.isfinite(ref).all() and ref.max() > 1.5
