@@ -458,6 +458,9 @@ class TunnelSpec:
         """Plain dict of the fields (TOML/JSON friendly)."""
         d = dataclasses.asdict(self)
         d["centerline"] = list(self.centerline)
+        # fixtures as tables, without the unset (None: the kind's) fields: TOML has no None
+        d["fixtures"] = [{k: v for k, v in dataclasses.asdict(f).items() if v is not None}
+                         for f in self.fixtures]
         return d
 
     @classmethod

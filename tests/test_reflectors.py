@@ -426,3 +426,56 @@ def test_a_mirror_over_the_empty_deck_and_a_non_utf8_file_are_refused(tmp_path):
     f.write_bytes(b"\xff\xfe\x00")
     with pytest.raises(TemplateError, match=r"flatbed\.toml: cannot read"):
         load_template(f, "flatbed")
+
+
+def test_fixtures_round_trip_through_toml():
+    t = TunnelSpec(500.0, fixtures=({"kind": "jet_fan"},
+                                    {"kind": "luminaire", "spacing_m": 12.0, "lateral_m": 3.0,
+                                     "rcs_dbsm": -20.0}))
+    assert TunnelSpec.from_toml(t.to_toml()) == t          # found end to end: None in TOML
+
+
+@pytest.mark.slow
+def test_a_scenario_with_fixtures_and_templates_runs_end_to_end(tmp_path):
+    """Real SUMO, the CLI: a scenario file with [[tunnel.fixtures]] and per_face
+    templates writes a format-4 run whose points name their reflectors."""
+    import json
+    import subprocess
+    import sys
+
+    import pandas as pd
+
+    scn = tmp_path / "fx.toml"
+    scn.write_text('''name = "fx"
+duration_s = 20.0
+seed = 3
+[tunnel]
+preset = "straight"
+[[tunnel.fixtures]]
+kind = "jet_fan"
+first_m = 50.0
+[[tunnel.fixtures]]
+kind = "luminaire"
+first_m = 6.0
+spacing_m = 12.0
+lateral_m = 3.0
+[radar]
+placement = "entrance"
+vehicle_templates = "per_face"
+[[traffic.flow]]
+vclass = "car"
+per_hour = 900.0
+[[traffic.flow]]
+vclass = "box_truck"
+per_hour = 300.0
+[detector]
+methods = ["raw", "ghost_removal"]
+''')
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "twin.cli", "run", str(scn), "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "summary.json").read_text())["format_version"] == 4
+    lab = pd.read_parquet(out / "points.parquet")["reflector"]
+    kinds = set(lab.str.split(":").str[0])
+    assert kinds <= {"", "wall", "vehicle", "fixture"} and {"", "wall", "fixture"} <= kinds
