@@ -1,4 +1,4 @@
-"""Compiled kernel (numba) of walls.kirchhoff_d2's sum over the arc: a plain loop per
+"""Compiled kernel (numba) of walls.kirchhoff_d2's sums over the arc: a plain loop per
 bounce over its samples instead of (bounces x samples) numpy arrays.
 walls._kirchhoff_sum_numpy is its reference; tests/test_walls.py checks them equal.
 
@@ -14,18 +14,34 @@ import numpy as np
 
 
 @numba.njit(cache=True)
-def kirchhoff_sum(lo, hi, nR, zR, nP, zP, xtot, a, k, ph0, n):
-    """(K,) |sum over n samples of phi in [lo, hi] of amp x taper x exp(-j k (path -
-    ph0))| x dphi x a (walls.kirchhoff_d2's curved integral)."""
+def _taper(x, lo, hi):
+    """Tukey taper of x over [lo, hi] (the outer quarter each side), 0 outside."""
+    if x < lo or x > hi or hi <= lo:
+        return 0.0
+    u = (x - lo) / (hi - lo)
+    edge = min(u, 1.0 - u) / 0.25
+    if edge >= 1.0:
+        return 1.0
+    s = math.sin(0.5 * math.pi * edge)
+    return s * s
+
+
+@numba.njit(cache=True)
+def kirchhoff_sum(lo, hi, lo_in, hi_in, nR, zR, nP, zP, xtot, a, k, ph0, n):
+    """(K, 2): |sum of amp x taper x exp(-j k (path - ph0))| x dphi x a over n[i] samples
+    of phi in [lo, hi], with the taper of the whole window (column 0) and of the inner
+    window [lo_in, hi_in] (column 1; walls.kirchhoff_d2's convergence check)."""
     K = lo.shape[0]
-    out = np.zeros(K)
+    out = np.zeros((K, 2))
     for i in range(K):
-        dphi = (hi[i] - lo[i]) / (n - 1)
-        re = 0.0
-        im = 0.0
-        for j in range(n):
-            u = j / (n - 1)
-            phi = lo[i] + (hi[i] - lo[i]) * u
+        m = n[i]
+        dphi = (hi[i] - lo[i]) / (m - 1)
+        re0 = 0.0
+        im0 = 0.0
+        re1 = 0.0
+        im1 = 0.0
+        for j in range(m):
+            phi = lo[i] + dphi * j
             xn = a * math.sin(phi)
             xz = a * math.cos(phi)
             dR = math.hypot(nR[i] - xn, zR[i] - xz)
@@ -33,15 +49,15 @@ def kirchhoff_sum(lo, hi, nR, zR, nP, zP, xtot, a, k, ph0, n):
             D = dR + dP
             path = math.sqrt(xtot[i] * xtot[i] + D * D)
             amp = 1.0 / math.sqrt((D / path) ** 3 * (1.0 / dR + 1.0 / dP))
-            edge = min(u, 1.0 - u) / 0.25
-            if edge >= 1.0:
-                taper = 1.0
-            else:
-                s = math.sin(0.5 * math.pi * max(edge, 0.0))
-                taper = s * s
             ph = -k * (path - ph0[i])
-            w = amp * taper
-            re += w * math.cos(ph)
-            im += w * math.sin(ph)
-        out[i] = math.hypot(re, im) * dphi * a
+            c = amp * math.cos(ph)
+            s = amp * math.sin(ph)
+            t0 = _taper(phi, lo[i], hi[i])
+            t1 = _taper(phi, lo_in[i], hi_in[i])
+            re0 += t0 * c
+            im0 += t0 * s
+            re1 += t1 * c
+            im1 += t1 * s
+        out[i, 0] = math.hypot(re0, im0) * dphi * a
+        out[i, 1] = math.hypot(re1, im1) * dphi * a
     return out

@@ -222,12 +222,22 @@ def divergence_factor(kappa, s1, s2, wavelength_m: float, aperture_m: float) -> 
 #: integral (tests/test_walls.py), and the integral is the costlier of the two.
 CAUSTIC_GO_D2 = 2.0
 #: The integral's window: this many of the smallest of the Fresnel, Airy and quartic
-#: scales either side of the specular point, tapered (Tukey, the outer quarter).
-KIRCHHOFF_SCALES = 4.0
-#: Samples over the window; with 4 scales the phase changes <= pi / 2 a step at its
-#: tapered edges. 129 keep every test within 0.5 dB of the brute-force integrals
-#: (97 do not: tests/test_walls.py).
+#: scales either side of the specular point, tapered (Tukey, the outer quarter); the
+#: result is accepted only where the window of half as many scales gives the same
+#: within KIRCHHOFF_AGREE_DB (the integral has converged; review rev14c: a fixed window
+#: of 4 scales moved a fifth of the curved tunnels' and a quarter of the wall mount's
+#: caustic bounces by more than 0.5 dB).
+KIRCHHOFF_SCALES = 16.0
+KIRCHHOFF_AGREE_DB = 0.5
+#: Samples over the window: at least this many, and enough that the phase moves at most
+#: pi / 2 a step where it moves fastest (the window's ends; review rev14c: a fixed count
+#: aliases where the Airy or quartic scale sets the window); at most the second.
 KIRCHHOFF_SAMPLES = 129
+KIRCHHOFF_MAX_SAMPLES = 16385
+#: The specular angle is accepted when the phase's slope there, over one scale, is below
+#: this (rad); otherwise (no stationary point on the lit arc, or R or P outside the
+#: segment's circle) geometrical optics stays.
+KIRCHHOFF_STATIONARY_RAD = 0.3
 
 
 def _section_path(phi, nR, zR, nP, zP, xtot, a):
@@ -245,19 +255,27 @@ def _section_path(phi, nR, zR, nP, zP, xtot, a):
 USE_KERNELS = True
 
 
-def _kirchhoff_sum_numpy(lo, hi, nR, zR, nP, zP, xtot, a, k, ph0) -> np.ndarray:
-    """kirchhoff_d2's curved integral in numpy (the compiled kernel's reference)."""
-    u = np.linspace(0.0, 1.0, KIRCHHOFF_SAMPLES)
-    grid = lo[:, None] + (hi - lo)[:, None] * u[None, :]            # (K, N)
-    path, dR, dP = _section_path(grid, nR[:, None], zR[:, None], nP[:, None], zP[:, None],
-                                 xtot[:, None], a)
-    D = dR + dP
-    amp = 1.0 / np.sqrt((D / path) ** 3 * (1 / dR + 1 / dP))
-    edge = np.minimum(u, 1 - u) / 0.25                             # Tukey taper
-    taper = np.where(edge >= 1, 1.0, np.sin(0.5 * np.pi * np.clip(edge, 0, 1)) ** 2)
-    integrand = amp * taper * np.exp(-1j * k * (path - ph0[:, None]))
-    dphi = (hi - lo) / (KIRCHHOFF_SAMPLES - 1)
-    return np.abs(np.sum(integrand, axis=1) * dphi * a)
+def _kirchhoff_sum_numpy(lo, hi, lo_in, hi_in, nR, zR, nP, zP, xtot, a, k, ph0, n
+                         ) -> np.ndarray:
+    """kirchhoff_d2's two curved integrals in numpy, n[i] samples for bounce i, the
+    whole window's taper and the inner window's (the compiled kernel's reference)."""
+    def taper(x, lo_, hi_):
+        u = (x - lo_) / (hi_ - lo_)
+        edge = np.minimum(u, 1 - u) / 0.25
+        t = np.where(edge >= 1, 1.0, np.sin(0.5 * np.pi * np.clip(edge, 0, 1)) ** 2)
+        return np.where((x >= lo_) & (x <= hi_), t, 0.0)
+
+    out = np.zeros((len(lo), 2))
+    for i in range(len(lo)):
+        grid = lo[i] + (hi[i] - lo[i]) / (n[i] - 1) * np.arange(int(n[i]))
+        path, dR, dP = _section_path(grid, nR[i], zR[i], nP[i], zP[i], xtot[i], a)
+        D = dR + dP
+        amp = 1.0 / np.sqrt((D / path) ** 3 * (1 / dR + 1 / dP))
+        e = amp * np.exp(-1j * k * (path - ph0[i]))
+        step = (hi[i] - lo[i]) / (n[i] - 1) * a
+        out[i, 0] = abs(np.sum(e * taper(grid, lo[i], hi[i]))) * step
+        out[i, 1] = abs(np.sum(e * taper(grid, lo_in[i], hi_in[i]))) * step
+    return out
 
 
 def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
@@ -266,23 +284,27 @@ def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
     coordinate by stationary phase per phi (_section_path; its amplitude 1 / sqrt of the
     path's second axial derivative, (D / Phi)^3 (1 / dR + 1 / dP)), the angle
     numerically over KIRCHHOFF_SCALES of the smallest of the Fresnel, Airy and quartic
-    scales either side of the exact specular angle (Newton from ``phi_guess``), within
-    the lit arc |phi| <= ``arc_half``. The flat mirror: the tangent plane's stationary-
-    phase value. Cross-section coordinates from the circle's centre, m (K,) each; xtot
-    (K,) the axial distance R to P."""
+    scales either side of the exact specular angle (Newton from ``phi_guess``, kept on
+    the lit arc |phi| <= ``arc_half``), sampled finely enough for the phase. The flat
+    mirror: the tangent plane's stationary-phase value. NaN where there is no
+    stationary point on the lit arc (KIRCHHOFF_STATIONARY_RAD) or R or P lies outside
+    the circle (a curved tunnel's far end, seen in the bounce's segment frame): the
+    caller keeps geometrical optics there. Cross-section coordinates from the circle's
+    centre, m (K,) each; xtot (K,) the axial distance R to P."""
     k = 2 * np.pi / wavelength_m
     nR, zR, nP, zP, xtot = (np.asarray(v, float) for v in (nR, zR, nP, zP, xtot))
     arc_half = np.broadcast_to(np.asarray(arc_half, float), nR.shape)
     f = lambda ph: _section_path(ph, nR, zR, nP, zP, xtot, a)[0]   # noqa: E731
-    phi = np.asarray(phi_guess, float).copy()
+    phi = np.clip(np.asarray(phi_guess, float), -arc_half, arc_half)
     h = 1e-4
-    for _ in range(4):                      # the exact circle's specular angle
+    for _ in range(12):                     # the exact circle's specular angle, on the arc
         fp, f0, fm = f(phi + h), f(phi), f(phi - h)
         d2 = (fp - 2 * f0 + fm) / h ** 2
         step = -((fp - fm) / (2 * h)) / np.where(np.abs(d2) > 1e-12, d2, 1e-12)
-        phi = phi + np.clip(step, -0.05, 0.05)
+        phi = np.clip(phi + np.clip(step, -0.05, 0.05), -arc_half, arc_half)
     h = 2e-3
     v = [f(phi + j * h) for j in (-2, -1, 0, 1, 2)]
+    d1 = (v[3] - v[1]) / (2 * h)
     d2 = (v[3] - 2 * v[2] + v[1]) / h ** 2
     d3 = (v[4] - 2 * v[3] + 2 * v[1] - v[0]) / (2 * h ** 3)
     d4 = (v[4] - 4 * v[3] + 6 * v[2] - 4 * v[1] + v[0]) / h ** 4
@@ -290,18 +312,42 @@ def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
     scale = np.minimum.reduce([np.sqrt(2 * np.pi / (k * np.maximum(np.abs(d2), tiny))),
                                np.cbrt(12 * np.pi / (k * np.maximum(np.abs(d3), tiny))),
                                (48 * np.pi / (k * np.maximum(np.abs(d4), tiny))) ** 0.25])
-    w = np.minimum(KIRCHHOFF_SCALES * scale, arc_half)
+    ok = ((k * np.abs(d1) * scale < KIRCHHOFF_STATIONARY_RAD)
+          & (np.hypot(nR, zR) < a) & (np.hypot(nP, zP) < a))
+    w = np.minimum(KIRCHHOFF_SCALES * scale, 2 * arc_half)
     lo = np.maximum(phi - w, -arc_half)
     hi = np.minimum(phi + w, arc_half)
+    lo_in = np.maximum(phi - 0.5 * w, -arc_half)
+    hi_in = np.minimum(phi + 0.5 * w, arc_half)
+    ok &= hi_in > lo_in
+    out = np.full(nR.shape, np.nan)
+    i = np.flatnonzero(ok)
+    if not len(i):
+        return out
+    nR, zR, nP, zP, xtot, phi, lo, hi, lo_in, hi_in = (
+        x[i] for x in (nR, zR, nP, zP, xtot, phi, lo, hi, lo_in, hi_in))
+    f = lambda ph: _section_path(ph, nR, zR, nP, zP, xtot, a)[0]   # noqa: E731
+    # samples: the phase may move pi / 2 a step where it moves fastest (the ends, or
+    # any of 17 probes between)
+    probe = lo[:, None] + (hi - lo)[:, None] * np.linspace(0, 1, 17)[None, :]
+    hs = 1e-5
+    slope = k * np.abs(_section_path(probe + hs, nR[:, None], zR[:, None], nP[:, None],
+                                     zP[:, None], xtot[:, None], a)[0]
+                       - _section_path(probe - hs, nR[:, None], zR[:, None], nP[:, None],
+                                       zP[:, None], xtot[:, None], a)[0]) / (2 * hs)
+    n = np.clip(np.ceil((hi - lo) * slope.max(axis=1) / (0.5 * np.pi)) + 1,
+                KIRCHHOFF_SAMPLES, KIRCHHOFF_MAX_SAMPLES).astype(np.int64)
     ph0 = f(phi)
+    args = (lo, hi, lo_in, hi_in, nR, zR, nP, zP, xtot)
     if USE_KERNELS:
         from ._wall_kernels import kirchhoff_sum
 
-        c = lambda x: np.ascontiguousarray(x, dtype=float)   # noqa: E731
-        curved = kirchhoff_sum(c(lo), c(hi), c(nR), c(zR), c(nP), c(zP), c(xtot), float(a),
-                               float(k), c(ph0), KIRCHHOFF_SAMPLES)
+        sums = kirchhoff_sum(*(np.ascontiguousarray(x, dtype=float) for x in args), float(a),
+                             float(k), np.ascontiguousarray(ph0, dtype=float), n)
     else:
-        curved = _kirchhoff_sum_numpy(lo, hi, nR, zR, nP, zP, xtot, a, k, ph0)
+        sums = _kirchhoff_sum_numpy(*args, a, k, ph0, n)
+    agree = np.abs(20 * np.log10(np.maximum(sums[:, 0], tiny) / np.maximum(sums[:, 1], tiny)))
+    curved = np.where(agree <= KIRCHHOFF_AGREE_DB, sums[:, 0], np.nan)
     # the flat mirror: the tangent line at phi, its stationary-phase integral
     xn, xz = a * np.sin(phi), a * np.cos(phi)
     tn, tz = np.cos(phi), -np.sin(phi)
@@ -316,7 +362,8 @@ def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
     fd2 = (flat(ht)[0] - 2 * ft0 + flat(-ht)[0]) / ht ** 2
     amp0 = 1.0 / np.sqrt(((dr0 + dp0) / ft0) ** 3 * (1 / dr0 + 1 / dp0))
     flat_abs = amp0 * np.sqrt(2 * np.pi / (k * np.maximum(fd2, tiny)))
-    return (curved / flat_abs) ** 2
+    out[i] = (curved / flat_abs) ** 2          # NaN where not converged
+    return out
 
 
 def bounce_losses_db(k, normal, axis, s1, s2, material_name: str, carrier_hz: float,
@@ -345,8 +392,10 @@ def bounce_losses_db(k, normal, axis, s1, s2, material_name: str, carrier_hz: fl
         if len(near):
             nR, zR, nP, zP, xtot, arc_half, phi = (np.asarray(x) for x in section)
             d2 = d2.copy()
-            d2[near] = kirchhoff_d2(nR[near], zR[near], nP[near], zP[near], xtot[near],
-                                    radius_m, arc_half[near], wl, phi[near])
+            kd = kirchhoff_d2(nR[near], zR[near], nP[near], zP[near], xtot[near],
+                              radius_m, arc_half[near], wl, phi[near])
+            good = np.isfinite(kd)              # else geometrical optics (its docstring)
+            d2[near[good]] = kd[good]
         f = f * d2
     p1 = (one.real ** 2 + one.imag ** 2) * f
     p2 = (rt.real ** 2 + rt.imag ** 2) * f * f

@@ -302,7 +302,7 @@ def _kirchhoff_general_d2(S, T, a, hc, span_rad, n=40001):
     ((0.0, 0.0, 5.1), (60.0, 1.8, 1.5)),         # off the caustic
 ])
 def test_the_caustic_focusing_is_the_kirchhoff_integral(S, T):
-    """walls.kirchhoff_d2 (a window of a few Fresnel/Airy/quartic scales, 257 samples,
+    """walls.kirchhoff_d2 (a window of a few Fresnel/Airy/quartic scales, >= 129 samples,
     the unfolded axial path) against the brute-force integral over the whole lit arc
     (40001 samples, 3D Newton per angle), within 0.5 dB; off the caustic both are the
     geometrical-optics value."""
@@ -453,13 +453,14 @@ def test_a_radar_with_physical_walls_loses_per_bounce_what_its_geometry_says(nam
             P = sc.xyz[c.sc[k][near]]
             R, hc = radar.xyz, tunnel.center_height_m
             qq = q[near]
-            d2[near] = walls.kirchhoff_d2(
+            kd = walls.kirchhoff_d2(
                 (R[0] - o[:, 0]) * m[:, 0] + (R[1] - o[:, 1]) * m[:, 1], np.full(len(near), R[2] - hc),
                 (P[:, 0] - o[:, 0]) * m[:, 0] + (P[:, 1] - o[:, 1]) * m[:, 1], P[:, 2] - hc,
                 (P[:, 0] - R[0]) * al[:, 0] + (P[:, 1] - R[1]) * al[:, 1], tunnel.radius_m,
                 tunnel.arc_span_rad / 2, LAM,
                 np.arctan2((qq[:, 0] - o[:, 0]) * m[:, 0] + (qq[:, 1] - o[:, 1]) * m[:, 1],
                            qq[:, 2] - hc))
+            d2[near[np.isfinite(kd)]] = kd[np.isfinite(kd)]       # else GO stays
         loss = (-20 * np.log10(abs(walls.fresnel_coefficient(ray, nrm, eps, "V")))
                 + 10 * g / math.log(10) - 10 * np.log10(d2))
         if order == 2:
@@ -502,5 +503,78 @@ def test_the_compiled_kirchhoff_sum_equals_the_numpy_reference():
         ref = walls.kirchhoff_d2(nR, zR, nP, zP, xtot, 5.5, 2.4, LAM, phi)
     finally:
         walls.USE_KERNELS = True
-    np.testing.assert_allclose(got, ref, rtol=1e-9)
-    assert np.isfinite(ref).all() and ref.max() > 1.5
+    np.testing.assert_allclose(got, ref, rtol=1e-9)          # NaN where both are
+    assert np.isfinite(ref).mean() > 0.3 and np.nanmax(ref) > 1.5
+
+
+def _sections(radar, sc, bn):
+    """The cross-section coordinates Radar._physical_loss gives kirchhoff_d2, built here
+    from the facets' segment frames."""
+    fac, R, hc = radar.facets, radar.xyz, radar.tunnel.center_height_m
+    j = fac.segment[bn.facet]
+    o, m, al = fac.seg_origin[j], fac.seg_left[j], fac.seg_along[j]
+    p = sc.xyz[bn.ip]
+
+    def lat(pt):
+        return (pt[..., 0] - o[:, 0]) * m[:, 0] + (pt[..., 1] - o[:, 1]) * m[:, 1]
+
+    return (lat(np.broadcast_to(R, bn.q.shape)), np.full(len(j), R[2] - hc), lat(p), p[:, 2] - hc,
+            (p[:, 0] - R[0]) * al[:, 0] + (p[:, 1] - R[1]) * al[:, 1],
+            np.arctan2(lat(bn.q), bn.q[:, 2] - hc))
+
+
+@pytest.mark.parametrize("name, place", [("curved", "entrance"), ("straight", "wall"),
+                                         ("arc", "exit")])
+def test_the_accepted_kirchhoff_values_have_converged_on_real_frames(name, place, monkeypatch):
+    """(Review rev14c.) On real frames of the curved tunnels and the wall mount: every value
+    kirchhoff_d2 accepts (its 8- and 16-scale windows agree) is within 2.5 dB of the
+    integral over 40 scales at >= 1025 samples, 95 % within 0.5 dB; a specular-angle
+    guess three sectors off gives the same values."""
+    from dataclasses import replace
+
+    from helpers import traffic
+
+    from radar_model import Radar, RadarSpec, placement_pose
+    from sumo_networks import preset
+
+    t = preset(name)
+    radar = Radar(t, replace(RadarSpec(ideal=True), wall_reflection="physical"),
+                  placement_pose(t, place))
+    parts = []
+    for seed in range(4):
+        sc, bn = radar.propagate(traffic(t, n=12, seed=seed))
+        arc = np.flatnonzero(radar.facets.sector[bn.facet] >= 0)
+        parts.append([x[arc] for x in _sections(radar, sc, bn)])
+    nR, zR, nP, zP, xt, ph = (np.concatenate(c) for c in zip(*parts))
+    args = (nR, zR, nP, zP, xt, t.radius_m, t.arc_span_rad / 2, LAM)
+    got = walls.kirchhoff_d2(*args, ph)
+    off = walls.kirchhoff_d2(*args, ph + 3 * t.arc_span_rad / radar.facets.n_sectors)
+    both = np.isfinite(got) & np.isfinite(off)
+    assert both.sum() > 10
+    assert np.abs(10 * np.log10(got[both] / off[both])).max() < 0.1   # Newton's tolerance
+    monkeypatch.setattr(walls, "KIRCHHOFF_SCALES", 40.0)
+    monkeypatch.setattr(walls, "KIRCHHOFF_SAMPLES", 1025)
+    monkeypatch.setattr(walls, "KIRCHHOFF_AGREE_DB", 1e9)
+    ref = walls.kirchhoff_d2(*args, ph)
+    ok = np.isfinite(got) & np.isfinite(ref)
+    err = np.abs(10 * np.log10(got[ok] / ref[ok]))
+    assert ok.sum() > 10 and err.max() < 2.5 and (err < 0.5).mean() > 0.95, err.max()
+
+
+def test_the_loss_uses_the_integral_at_the_caustic():
+    """bounce_losses_db with the cross-section: at the crown's caustic (s1 = s2 = a /
+    sin psi) the focusing is the integral's (~22.7 dB), not the lit-arc bound's."""
+    a, psi = 5.5, math.radians(4.7)
+    s = a / math.sin(psi)
+    n = np.array([[0.0, 0.0, -1.0]])
+    k = np.array([[math.cos(psi), 0.0, math.sin(psi)]])
+    axis = np.array([[1.0, 0.0, 0.0]])
+    z = a - s * math.sin(psi)
+    sec = (np.array([0.0]), np.array([z]), np.array([0.0]), np.array([z]),
+           np.array([2 * s * math.cos(psi)]), np.array([1.2 / 2]), np.array([0.0]))
+    go, _ = walls.bounce_losses_db(k, n, axis, np.array([s]), np.array([s]), "steel", F, "V",
+                                   a, a * 1.2)
+    ki, _ = walls.bounce_losses_db(k, n, axis, np.array([s]), np.array([s]), "steel", F, "V",
+                                   a, a * 1.2, section=sec)
+    ref = 10 * math.log10(_kirchhoff_crown_d2(a, psi, s, s, 1.2))
+    assert go[0] < ki[0] - 2 and abs(-ki[0] - ref) < 0.6, (go, ki, ref)
