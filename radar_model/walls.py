@@ -218,9 +218,10 @@ def divergence_factor(kappa, s1, s2, wavelength_m: float, aperture_m: float) -> 
 
 
 #: Near the caustic the divergence factor is the Kirchhoff integral's (kirchhoff_d2):
-#: where geometrical optics gives D^2 above this. Below it GO is within 2 % of the
-#: integral (tests/test_walls.py), and the integral is the costlier of the two.
-CAUSTIC_GO_D2 = 2.0
+#: where geometrical optics gives D^2 above this. Below it GO is within 0.6 dB of the
+#: converged integral (5-95 %: -0.18 to +0.13 dB for GO 2-4, 1,570 bounces of six
+#: mounts; within 2 % below 2: tests/test_walls.py), and the integral costs ~10x the frame.
+CAUSTIC_GO_D2 = 4.0
 #: The integral's window: this many of the smallest of the Fresnel, Airy and quartic
 #: scales either side of the specular point, tapered (Tukey, the outer quarter); the
 #: result is accepted only where the window of half as many scales gives the same
