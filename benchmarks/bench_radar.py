@@ -90,14 +90,21 @@ def bench(name: str, frames: int = 400, measurement: str = "points", n: int = 12
                                for o in range(4)}}
 
 
-def compare(name: str, frames: int = 200, rounds: int = 3) -> list[dict]:
-    """Both modes, ``rounds`` interleaved rounds each (the best round counts)."""
+def best_of(rounds: int, runs: dict) -> dict[str, dict]:
+    """``runs`` (key -> a call returning a bench() row) in ``rounds`` interleaved rounds,
+    so their ratio is measured on one machine state; the fastest round of each counts."""
     best: dict[str, dict] = {}
     for _ in range(rounds):
-        for mode in ("points", "array"):
-            r = bench(name, frames, mode)
-            if mode not in best or r["ms_per_frame"] < best[mode]["ms_per_frame"]:
-                best[mode] = r
+        for key, run in runs.items():
+            r = run()
+            if key not in best or r["ms_per_frame"] < best[key]["ms_per_frame"]:
+                best[key] = r
+    return best
+
+
+def compare(name: str, frames: int = 200, rounds: int = 3) -> list[dict]:
+    """Both modes, ``rounds`` interleaved rounds each (the best round counts)."""
+    best = best_of(rounds, {m: (lambda m=m: bench(name, frames, m)) for m in ("points", "array")})
     ratio = {"benchmark": "radar_array_vs_points", "preset": name, "vehicles": 12,
              "rounds": rounds, "array_over_points": round(
                  best["array"]["ms_per_frame"] / best["points"]["ms_per_frame"], 2)}
@@ -110,12 +117,10 @@ def compare_reflectors(name: str, measurement: str, fixtures: tuple = FIXTURES,
     the same templates without either, ``rounds`` interleaved rounds (best counts)."""
     with tempfile.TemporaryDirectory() as d:
         plain = no_mirrors(Path(d))
-        best = {}
-        for _ in range(rounds):
-            for key, tpl, fx in (("without", plain, ()), ("with", "per_face", fixtures)):
-                r = bench(name, frames, measurement, templates=tpl, fixtures=fx)
-                if key not in best or r["ms_per_frame"] < best[key]["ms_per_frame"]:
-                    best[key] = r
+        best = best_of(rounds, {
+            "without": lambda: bench(name, frames, measurement, templates=plain),
+            "with": lambda: bench(name, frames, measurement, templates="per_face",
+                                  fixtures=fixtures)})
     return {"benchmark": "radar_reflectors", "preset": name, "measurement": measurement,
             "vehicles": 12, "rounds": rounds,
             "fixture_kinds": "+".join(sorted({f["kind"] for f in fixtures})),
@@ -129,12 +134,9 @@ def compare_walls(name: str, measurement: str, templates: str = "grid", frames: 
                   rounds: int = 3) -> dict:
     """Issue 14: wall_reflection "physical" (Fresnel, roughness, focusing with the
     Kirchhoff integral near the caustic) over "constant", interleaved rounds."""
-    best = {}
-    for _ in range(rounds):
-        for w in ("constant", "physical"):
-            r = bench(name, frames, measurement, templates=templates, walls=w)
-            if w not in best or r["ms_per_frame"] < best[w]["ms_per_frame"]:
-                best[w] = r
+    best = best_of(rounds, {w: (lambda w=w: bench(name, frames, measurement,
+                                                  templates=templates, walls=w))
+                            for w in ("constant", "physical")})
     return {"benchmark": "radar_walls", "preset": name, "measurement": measurement,
             "templates": templates, "vehicles": 12, "rounds": rounds,
             "ms_constant": best["constant"]["ms_per_frame"],

@@ -303,7 +303,7 @@ class Radar:
         sumo_networks.simulation.VEHICLE_STATE_DTYPE); deterministic per (seed, t)."""
         _validate(vehicles)
         V = len(vehicles)
-        ids = vehicles["id"] if "id" in (vehicles.dtype.names or ()) else np.arange(V).astype(str)
+        ids = _vehicle_ids(vehicles)
         sc, bounces = self.propagate(vehicles)
         if len(sc.xyz) == 0:
             return RadarFrame(t, np.zeros(0, POINT_DTYPE), np.asarray(ids), np.zeros(V),
@@ -397,8 +397,7 @@ class Radar:
         from .reflectors import fixture_paths, mirror_bounces
 
         spec = self.spec
-        ids = vehicles["id"] if "id" in (vehicles.dtype.names or ()) else \
-            np.arange(len(vehicles)).astype(str)
+        ids = _vehicle_ids(vehicles)
         mb = mirror_bounces(sc, vehicles, boxes, spec.vehicle_templates, self.xyz, spec,
                             self._azimuth, ids)
         if mb is not None and self._curved:
@@ -838,6 +837,13 @@ def _db(x):
 
 def _mean_angle(a, b):
     return np.arctan2(np.sin(a) + np.sin(b), np.cos(a) + np.cos(b))
+
+
+def _vehicle_ids(vehicles: np.ndarray) -> np.ndarray:
+    """(V,) the vehicles' ids, or their row numbers as strings when they carry none."""
+    if "id" in (vehicles.dtype.names or ()):
+        return vehicles["id"]
+    return np.arange(len(vehicles)).astype(str)
 
 
 def _validate(vehicles: np.ndarray) -> None:

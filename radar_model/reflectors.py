@@ -62,7 +62,7 @@ def mirror_bounces(sc, vehicles: np.ndarray, boxes: np.ndarray, templates: str,
     radar.Bounces (facet -1; ``reflector`` "vehicle:<id>"), or None when no vehicle
     has a mirror. ``boxes`` the occluders (scene.occluder_boxes), ``azimuth`` the
     radar's azimuth function of tunnel points, ``ids`` the vehicles' ids."""
-    from .radar import Bounces
+    from .radar import Bounces, _db
     from .scene import _class_template
 
     if templates == "grid" or not len(vehicles) or not len(sc.xyz):
@@ -100,10 +100,9 @@ def mirror_bounces(sc, vehicles: np.ndarray, boxes: np.ndarray, templates: str,
     uq = np.einsum("kj,kj->k", q - np.stack([veh["x"], veh["y"], np.zeros(len(m))], 1)[jm],
                    axis[jm])
     L = veh["length"][jm]
-    lo = np.array([x.u_from for x in mir])[jm] * L
-    hi = np.array([x.u_to for x in mir])[jm] * L
-    z0 = np.array([x.z_from_m for x in mir])[jm]
-    z1 = np.minimum(np.array([x.z_to_m for x in mir])[jm], veh["height"][jm])
+    panel = np.array([(x.u_from, x.u_to, x.z_from_m, x.z_to_m) for x in mir])[jm]
+    lo, hi, z0 = panel[:, 0] * L, panel[:, 1] * L, panel[:, 2]
+    z1 = np.minimum(panel[:, 3], veh["height"][jm])
     on = (uq >= lo) & (uq <= hi) & (q[:, 2] >= z0) & (q[:, 2] <= z1)
     ip, jm, img, q, nn = ip[on], jm[on], img[on], q[on], nn[on]
     if not len(ip):
@@ -145,9 +144,6 @@ def mirror_bounces(sc, vehicles: np.ndarray, boxes: np.ndarray, templates: str,
         reflector=np.char.add("vehicle:", np.asarray(ids)[mrow].astype(str)))
 
 
-def _db(x):
-    return 10 * np.log10(np.maximum(x, 1e-30))
-
 
 def fixture_paths(sc, fixtures: np.ndarray, rcs_dbsm: np.ndarray, radar_xyz: np.ndarray,
                   spec, boxes: np.ndarray, tunnel_blocked, azimuth, floor_db: float,
@@ -159,7 +155,7 @@ def fixture_paths(sc, fixtures: np.ndarray, rcs_dbsm: np.ndarray, radar_xyz: np.
     whose order-2 and order-3 mean SNRs are both under ``floor_db`` -
     FIXTURE_MARGIN_DB is dropped before its legs are tested. ``index`` (F,) the
     fixtures' numbers in the tunnel's list (TunnelSpec.fixture_points), for the labels."""
-    from .radar import Paths, _mean_angle
+    from .radar import Paths, _db, _mean_angle
 
     if not len(fixtures) or not len(sc.xyz):
         return []
