@@ -14,23 +14,58 @@ import numpy as np
 
 
 @numba.njit(cache=True)
-def _taper(x, lo, hi):
-    """Tukey taper of x over [lo, hi] (the outer quarter each side), 0 outside."""
-    if x < lo or x > hi or hi <= lo:
+def _edge_taper(x, lo, hi, w_lo, w_hi):
+    """1 on [lo, hi], 0 outside, falling as sin^2 over w_lo from lo and over w_hi to hi
+    (a width 0 is a hard side: the surface's own end)."""
+    if x < lo or x > hi:
         return 0.0
-    u = (x - lo) / (hi - lo)
-    edge = min(u, 1.0 - u) / 0.25
-    if edge >= 1.0:
-        return 1.0
-    s = math.sin(0.5 * math.pi * edge)
-    return s * s
+    if w_lo > 0.0 and x < lo + w_lo:
+        s = math.sin(0.5 * math.pi * (x - lo) / w_lo)
+        return s * s
+    if w_hi > 0.0 and x > hi - w_hi:
+        s = math.sin(0.5 * math.pi * (hi - x) / w_hi)
+        return s * s
+    return 1.0
 
 
 @numba.njit(cache=True)
-def kirchhoff_sum(lo, hi, lo_in, hi_in, nR, zR, nP, zP, xtot, a, k, ph0, n):
+def cell_sum(lo, hi, w_lo, w_hi, nR, zR, nP, zP, xtot, a, k, ph0, n):
+    """(K,): |sum of amp x taper x exp(-j k (path - ph0))| x dphi x a over n[i] samples
+    of phi in the cell [lo, hi] (the trapezoid rule), each side tapered over its w
+    (walls.arc_cells; 0 would be a hard side)."""
+    K = lo.shape[0]
+    out = np.zeros(K)
+    for i in range(K):
+        m = n[i]
+        dphi = (hi[i] - lo[i]) / (m - 1)
+        re = 0.0
+        im = 0.0
+        for j in range(m):
+            phi = lo[i] + dphi * j
+            xn = a * math.sin(phi)
+            xz = a * math.cos(phi)
+            dR = math.hypot(nR[i] - xn, zR[i] - xz)
+            dP = math.hypot(nP[i] - xn, zP[i] - xz)
+            D = dR + dP
+            path = math.sqrt(xtot[i] * xtot[i] + D * D)
+            amp = 1.0 / math.sqrt((D / path) ** 3 * (1.0 / dR + 1.0 / dP))
+            w = _edge_taper(phi, lo[i], hi[i], w_lo[i], w_hi[i])
+            if j == 0 or j == m - 1:
+                w *= 0.5
+            ph = -k * (path - ph0[i])
+            re += w * amp * math.cos(ph)
+            im += w * amp * math.sin(ph)
+        out[i] = math.hypot(re, im) * dphi * a
+    return out
+
+
+@numba.njit(cache=True)
+def kirchhoff_sum(lo, hi, w_lo, w_hi, lo_in, hi_in, w_lo_in, w_hi_in, nR, zR, nP, zP, xtot,
+                  a, k, ph0, n):
     """(K, 2): |sum of amp x taper x exp(-j k (path - ph0))| x dphi x a over n[i] samples
     of phi in [lo, hi], with the taper of the whole window (column 0) and of the inner
-    window [lo_in, hi_in] (column 1; walls.kirchhoff_d2's convergence check)."""
+    window [lo_in, hi_in] (column 1; walls.kirchhoff_d2's convergence check); tapers as
+    _edge_taper's."""
     K = lo.shape[0]
     out = np.zeros((K, 2))
     for i in range(K):
@@ -52,8 +87,8 @@ def kirchhoff_sum(lo, hi, lo_in, hi_in, nR, zR, nP, zP, xtot, a, k, ph0, n):
             ph = -k * (path - ph0[i])
             c = amp * math.cos(ph)
             s = amp * math.sin(ph)
-            t0 = _taper(phi, lo[i], hi[i])
-            t1 = _taper(phi, lo_in[i], hi_in[i])
+            t0 = _edge_taper(phi, lo[i], hi[i], w_lo[i], w_hi[i])
+            t1 = _edge_taper(phi, lo_in[i], hi_in[i], w_lo_in[i], w_hi_in[i])
             re0 += t0 * c
             im0 += t0 * s
             re1 += t1 * c

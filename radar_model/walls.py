@@ -256,16 +256,23 @@ def _section_path(phi, nR, zR, nP, zP, xtot, a):
 USE_KERNELS = True
 
 
-def _kirchhoff_sum_numpy(lo, hi, lo_in, hi_in, nR, zR, nP, zP, xtot, a, k, ph0, n
-                         ) -> np.ndarray:
+def _taper_numpy(grid, lo, hi, w_lo, w_hi):
+    """_wall_kernels._edge_taper on a grid: 1 on [lo, hi], 0 outside, sin^2 over w_lo
+    and w_hi at the sides (0: a hard side)."""
+    inside = (grid >= lo) & (grid <= hi)
+    w = np.where(inside, 1.0, 0.0)
+    low = inside & (grid < lo + w_lo) if w_lo > 0 else np.zeros(grid.shape, bool)
+    w[low] = np.sin(0.5 * np.pi * (grid[low] - lo) / w_lo) ** 2
+    if w_hi > 0:
+        e = inside & (grid > hi - w_hi) & ~low      # the low side first, as the kernel
+        w[e] = np.sin(0.5 * np.pi * (hi - grid[e]) / w_hi) ** 2
+    return w
+
+
+def _kirchhoff_sum_numpy(lo, hi, w_lo, w_hi, lo_in, hi_in, w_lo_in, w_hi_in, nR, zR, nP,
+                         zP, xtot, a, k, ph0, n) -> np.ndarray:
     """kirchhoff_d2's two curved integrals in numpy, n[i] samples for bounce i, the
     whole window's taper and the inner window's (the compiled kernel's reference)."""
-    def taper(x, lo_, hi_):
-        u = (x - lo_) / (hi_ - lo_)
-        edge = np.minimum(u, 1 - u) / 0.25
-        t = np.where(edge >= 1, 1.0, np.sin(0.5 * np.pi * np.clip(edge, 0, 1)) ** 2)
-        return np.where((x >= lo_) & (x <= hi_), t, 0.0)
-
     out = np.zeros((len(lo), 2))
     for i in range(len(lo)):
         grid = lo[i] + (hi[i] - lo[i]) / (n[i] - 1) * np.arange(int(n[i]))
@@ -274,8 +281,9 @@ def _kirchhoff_sum_numpy(lo, hi, lo_in, hi_in, nR, zR, nP, zP, xtot, a, k, ph0, 
         amp = 1.0 / np.sqrt((D / path) ** 3 * (1 / dR + 1 / dP))
         e = amp * np.exp(-1j * k * (path - ph0[i]))
         step = (hi[i] - lo[i]) / (n[i] - 1) * a
-        out[i, 0] = abs(np.sum(e * taper(grid, lo[i], hi[i]))) * step
-        out[i, 1] = abs(np.sum(e * taper(grid, lo_in[i], hi_in[i]))) * step
+        out[i, 0] = abs(np.sum(e * _taper_numpy(grid, lo[i], hi[i], w_lo[i], w_hi[i]))) * step
+        out[i, 1] = abs(np.sum(e * _taper_numpy(grid, lo_in[i], hi_in[i], w_lo_in[i],
+                                                w_hi_in[i]))) * step
     return out
 
 
@@ -321,12 +329,19 @@ def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
     lo_in = np.maximum(phi - 0.5 * w, -arc_half)
     hi_in = np.minimum(phi + 0.5 * w, arc_half)
     ok &= hi_in > lo_in
+    # each side a Tukey taper over the window's outer quarter, also where the window is
+    # the arc's end (the edge's diffraction is not modelled: an edge where the arc meets
+    # the road is a corner with another reflector, and a hard end, physical optics' edge,
+    # moved the accepted values by up to 29 dB against a wider window)
+    w_lo = w_hi = 0.25 * (hi - lo)
+    w_lo_in = w_hi_in = 0.25 * (hi_in - lo_in)
     out = np.full(nR.shape, np.nan)
     i = np.flatnonzero(ok)
     if not len(i):
         return out
-    nR, zR, nP, zP, xtot, phi, lo, hi, lo_in, hi_in = (
-        x[i] for x in (nR, zR, nP, zP, xtot, phi, lo, hi, lo_in, hi_in))
+    nR, zR, nP, zP, xtot, phi, lo, hi, lo_in, hi_in, w_lo, w_hi, w_lo_in, w_hi_in = (
+        x[i] for x in (nR, zR, nP, zP, xtot, phi, lo, hi, lo_in, hi_in, w_lo, w_hi, w_lo_in,
+                       w_hi_in))
     f = lambda ph: _section_path(ph, nR, zR, nP, zP, xtot, a)[0]   # noqa: E731
     # samples: the phase may move pi / 2 a step where it moves fastest (the ends, or
     # any of 17 probes between)
@@ -339,7 +354,7 @@ def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
     n = np.clip(np.ceil((hi - lo) * slope.max(axis=1) / (0.5 * np.pi)) + 1,
                 KIRCHHOFF_SAMPLES, KIRCHHOFF_MAX_SAMPLES).astype(np.int64)
     ph0 = f(phi)
-    args = (lo, hi, lo_in, hi_in, nR, zR, nP, zP, xtot)
+    args = (lo, hi, w_lo, w_hi, lo_in, hi_in, w_lo_in, w_hi_in, nR, zR, nP, zP, xtot)
     if USE_KERNELS:
         from ._wall_kernels import kirchhoff_sum
 
@@ -349,7 +364,13 @@ def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
         sums = _kirchhoff_sum_numpy(*args, a, k, ph0, n)
     agree = np.abs(20 * np.log10(np.maximum(sums[:, 0], tiny) / np.maximum(sums[:, 1], tiny)))
     curved = np.where(agree <= KIRCHHOFF_AGREE_DB, sums[:, 0], np.nan)
-    # the flat mirror: the tangent line at phi, its stationary-phase integral
+    out[i] = (curved / _flat_abs(nR, zR, nP, zP, xtot, a, k, phi)) ** 2   # NaN: not converged
+    return out
+
+
+def _flat_abs(nR, zR, nP, zP, xtot, a, k, phi):
+    """|integral| of the flat mirror: the tangent line at phi on the circle, by
+    stationary phase (kirchhoff_d2's and arc_cell_d2's reference)."""
     xn, xz = a * np.sin(phi), a * np.cos(phi)
     tn, tz = np.cos(phi), -np.sin(phi)
 
@@ -362,9 +383,107 @@ def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
     ft0, dr0, dp0 = flat(0.0)
     fd2 = (flat(ht)[0] - 2 * ft0 + flat(-ht)[0]) / ht ** 2
     amp0 = 1.0 / np.sqrt(((dr0 + dp0) / ft0) ** 3 * (1 / dr0 + 1 / dp0))
-    flat_abs = amp0 * np.sqrt(2 * np.pi / (k * np.maximum(fd2, tiny)))
-    out[i] = (curved / flat_abs) ** 2          # NaN where not converged
+    return amp0 * np.sqrt(2 * np.pi / (k * np.maximum(fd2, 1e-300)))
+
+
+#: arc_cell_d2: the arc is scanned at this many angles for the circle's stationary
+#: points (2.2 mrad apart on the paper's 4.5 rad arc; closer pairs are one caustic).
+CELL_SCAN = 2049
+
+
+def arc_cells(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi):
+    """(lo, hi, w_lo, w_hi) (K,) each: the part of the lit arc |phi| <= arc_half
+    that belongs to the bounce at ``phi`` (arc_cell_d2). The exact circle's stationary
+    points of the path (R -> arc -> P) are found on a CELL_SCAN scan; consecutive ones
+    whose path lengths differ by less than a wavelength are one group (their phases
+    differ by under 2 pi: not separable rays, the caustic's Airy regime); the bounce's
+    own angle phi joins them as a point, so its group is the one whose path it is
+    within a wavelength of (or a group of its own), and its cell runs to the
+    midpoints towards the neighbouring groups or to the arc's ends, each side tapered
+    (sin^2) over the outer half of the way from it to the group (w_lo, w_hi; at the
+    arc's ends as kirchhoff_d2's window: the edge's diffraction is not modelled). No
+    stationary point on the arc: the whole arc, its outer quarters tapered."""
+    nR, zR, nP, zP, xtot, phi = (np.asarray(v, float) for v in (nR, zR, nP, zP, xtot, phi))
+    arc_half = np.broadcast_to(np.asarray(arc_half, float), nR.shape)
+    K = len(nR)
+    u = np.linspace(-1.0, 1.0, CELL_SCAN)
+    grid = arc_half[:, None] * u[None, :]                                    # (K, G)
+    f = _section_path(grid, nR[:, None], zR[:, None], nP[:, None], zP[:, None],
+                      xtot[:, None], a)[0]
+    d = np.diff(f, axis=1)
+    lo, hi = -arc_half.copy(), arc_half.copy()
+    w_lo, w_hi = 0.5 * arc_half.copy(), 0.5 * arc_half.copy()   # the whole arc's quarters
+    fg = _section_path(phi, nR, zR, nP, zP, xtot, a)[0]
+    for i in range(K):
+        j = np.flatnonzero(np.sign(d[i, 1:]) != np.sign(d[i, :-1])) + 1    # grid index
+        if not len(j):
+            continue                           # no stationary point: the whole arc
+        # the bounce's own angle among them: in a stationary point's group when within a
+        # wavelength of its path (its Fresnel zone), else a cell of its own (the dark
+        # side of a fold caustic, where the facets see a specular point the circle lacks)
+        sp = np.concatenate([grid[i, j], [phi[i]]])
+        fs = np.concatenate([f[i, j], [fg[i]]])
+        order = np.argsort(sp, kind="stable")
+        sp, fs = sp[order], fs[order]
+        cut = np.abs(np.diff(fs)) >= wavelength_m      # a new group after this point
+        gid = np.concatenate([[0], np.cumsum(cut)])
+        g = gid[np.flatnonzero(order == len(j))[0]]
+        inner = np.flatnonzero(gid == g)
+        if inner[0] > 0:
+            lo[i] = 0.5 * (sp[inner[0] - 1] + sp[inner[0]])
+        if inner[-1] < len(sp) - 1:
+            hi[i] = 0.5 * (sp[inner[-1]] + sp[inner[-1] + 1])
+        w_lo[i] = 0.5 * (sp[inner[0]] - lo[i])
+        w_hi[i] = 0.5 * (hi[i] - sp[inner[-1]])
+    return lo, hi, w_lo, w_hi
+
+
+def _cell_sum_numpy(lo, hi, w_lo, w_hi, nR, zR, nP, zP, xtot, a, k, ph0, n
+                    ) -> np.ndarray:
+    """_wall_kernels.cell_sum in numpy (its reference)."""
+    out = np.zeros(len(lo))
+    for i in range(len(lo)):
+        grid = lo[i] + (hi[i] - lo[i]) / (n[i] - 1) * np.arange(int(n[i]))
+        path, dR, dP = _section_path(grid, nR[i], zR[i], nP[i], zP[i], xtot[i], a)
+        D = dR + dP
+        amp = 1.0 / np.sqrt((D / path) ** 3 * (1 / dR + 1 / dP))
+        w = _taper_numpy(grid, lo[i], hi[i], w_lo[i], w_hi[i])
+        w[[0, -1]] *= 0.5
+        step = (hi[i] - lo[i]) / (n[i] - 1) * a
+        out[i] = abs(np.sum(w * amp * np.exp(-1j * k * (path - ph0[i])))) * step
     return out
+
+
+def arc_cell_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi):
+    """(K,) power of a bounce off the circular cross-section relative to the flat
+    mirror tangent at ``phi`` (its facet's specular angle), where kirchhoff_d2's window
+    does not converge (a sharp caustic, stationary points that merge, or a specular
+    point by the arc's end): the same Kirchhoff integral (physical optics) over the
+    bounce's cell of the lit arc (arc_cells), so that two bounces of one path never
+    share a stationary point's power. Arguments as kirchhoff_d2's; R and P inside the
+    circle."""
+    k = 2 * np.pi / wavelength_m
+    nR, zR, nP, zP, xtot, phi = (np.asarray(v, float) for v in (nR, zR, nP, zP, xtot, phi))
+    lo, hi, w_lo, w_hi = arc_cells(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m,
+                                         phi)
+    # samples: the phase may move pi / 2 a step where it moves fastest (17 probes)
+    probe = lo[:, None] + (hi - lo)[:, None] * np.linspace(0, 1, 17)[None, :]
+    hs = 1e-5
+    args5 = (nR[:, None], zR[:, None], nP[:, None], zP[:, None], xtot[:, None], a)
+    slope = k * np.abs(_section_path(probe + hs, *args5)[0]
+                       - _section_path(probe - hs, *args5)[0]) / (2 * hs)
+    n = np.clip(np.ceil((hi - lo) * slope.max(axis=1) / (0.5 * np.pi)) + 1,
+                KIRCHHOFF_SAMPLES, KIRCHHOFF_MAX_SAMPLES).astype(np.int64)
+    ph0 = _section_path(phi, nR, zR, nP, zP, xtot, a)[0]
+    args = (lo, hi, w_lo, w_hi, nR, zR, nP, zP, xtot)
+    if USE_KERNELS:
+        from ._wall_kernels import cell_sum
+
+        sums = cell_sum(*(np.ascontiguousarray(x, dtype=float) for x in args), float(a),
+                        float(k), np.ascontiguousarray(ph0, dtype=float), n)
+    else:
+        sums = _cell_sum_numpy(*args, a, k, ph0, n)
+    return (sums / _flat_abs(nR, zR, nP, zP, xtot, a, k, phi)) ** 2
 
 
 def bounce_losses_db(k, normal, axis, s1, s2, material_name: str, carrier_hz: float,
@@ -395,8 +514,16 @@ def bounce_losses_db(k, normal, axis, s1, s2, material_name: str, carrier_hz: fl
             d2 = d2.copy()
             kd = kirchhoff_d2(nR[near], zR[near], nP[near], zP[near], xtot[near],
                               radius_m, arc_half[near], wl, phi[near])
-            good = np.isfinite(kd)              # else geometrical optics (its docstring)
+            good = np.isfinite(kd)
             d2[near[good]] = kd[good]
+            # not converged, R and P inside the circle: the integral over the bounce's
+            # cell of the arc (a curved tunnel's far end, outside it: geometrical optics)
+            cell = ~good & (np.hypot(nR[near], zR[near]) < radius_m) & (
+                np.hypot(nP[near], zP[near]) < radius_m)
+            if cell.any():
+                c = near[cell]
+                d2[c] = arc_cell_d2(nR[c], zR[c], nP[c], zP[c], xtot[c], radius_m,
+                                    arc_half[c], wl, phi[c])
         f = f * d2
     p1 = (one.real ** 2 + one.imag ** 2) * f
     p2 = (rt.real ** 2 + rt.imag ** 2) * f * f

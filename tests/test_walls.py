@@ -453,14 +453,21 @@ def test_a_radar_with_physical_walls_loses_per_bounce_what_its_geometry_says(nam
             P = sc.xyz[c.sc[k][near]]
             R, hc = radar.xyz, tunnel.center_height_m
             qq = q[near]
-            kd = walls.kirchhoff_d2(
-                (R[0] - o[:, 0]) * m[:, 0] + (R[1] - o[:, 1]) * m[:, 1], np.full(len(near), R[2] - hc),
-                (P[:, 0] - o[:, 0]) * m[:, 0] + (P[:, 1] - o[:, 1]) * m[:, 1], P[:, 2] - hc,
-                (P[:, 0] - R[0]) * al[:, 0] + (P[:, 1] - R[1]) * al[:, 1], tunnel.radius_m,
-                tunnel.arc_span_rad / 2, LAM,
-                np.arctan2((qq[:, 0] - o[:, 0]) * m[:, 0] + (qq[:, 1] - o[:, 1]) * m[:, 1],
-                           qq[:, 2] - hc))
-            d2[near[np.isfinite(kd)]] = kd[np.isfinite(kd)]       # else GO stays
+            sec = ((R[0] - o[:, 0]) * m[:, 0] + (R[1] - o[:, 1]) * m[:, 1],
+                   np.full(len(near), R[2] - hc),
+                   (P[:, 0] - o[:, 0]) * m[:, 0] + (P[:, 1] - o[:, 1]) * m[:, 1], P[:, 2] - hc,
+                   (P[:, 0] - R[0]) * al[:, 0] + (P[:, 1] - R[1]) * al[:, 1])
+            ang = np.arctan2((qq[:, 0] - o[:, 0]) * m[:, 0] + (qq[:, 1] - o[:, 1]) * m[:, 1],
+                             qq[:, 2] - hc)
+            kd = walls.kirchhoff_d2(*sec, tunnel.radius_m, tunnel.arc_span_rad / 2, LAM, ang)
+            d2[near[np.isfinite(kd)]] = kd[np.isfinite(kd)]
+            # not converged, R and P inside the circle: the integral over the bounce's cell
+            cell = ~np.isfinite(kd) & (np.hypot(sec[0], sec[1]) < tunnel.radius_m) & (
+                np.hypot(sec[2], sec[3]) < tunnel.radius_m)
+            if cell.any():
+                d2[near[cell]] = walls.arc_cell_d2(
+                    *(x[cell] for x in sec), tunnel.radius_m,
+                    np.full(int(cell.sum()), tunnel.arc_span_rad / 2), LAM, ang[cell])
         loss = (-20 * np.log10(abs(walls.fresnel_coefficient(ray, nrm, eps, "V")))
                 + 10 * g / math.log(10) - 10 * np.log10(d2))
         if order == 2:
@@ -578,3 +585,165 @@ def test_the_loss_uses_the_integral_at_the_caustic():
                                    a, a * 1.2, section=sec)
     ref = 10 * math.log10(_kirchhoff_crown_d2(a, psi, s, s, 1.2))
     assert go[0] < ki[0] - 2 and abs(-ki[0] - ref) < 0.6, (go, ki, ref)
+
+
+# A wall-mounted radar's frame in the public tunnel (R 5.6 m, centre 2.0 m above the road,
+# the lit arc +-1.936 rad): the radar at lateral 4.364 m, 5.1 m high, and two centres
+# 58.5 m down the tunnel (cross-section coordinates from the circle's centre).
+PUB_A, PUB_HC, PUB_HALF = 5.6, 2.0, 1.936
+PUB_R = (4.364, 5.1 - 2.0)
+PUB_TWO = (-2.63, 0.9 - 2.0, 58.5)      # three stationary points on the arc
+PUB_DARK = (-2.0, 0.9 - 2.0, 58.5)      # the dark side of a fold caustic
+
+
+def _path3d(S, T, a, hc, phi, n_bisect=50):
+    """(len(phi),) the exact 3D path S -> arc point -> T over the cylinder's generator at
+    each angle, stationary along the axis by bisection (independent of
+    walls._section_path's unfolding), and the path's axial second derivative there."""
+    def total(X):
+        M = np.stack([X, a * np.sin(phi), hc + a * np.cos(phi)], -1)
+        return np.linalg.norm(M - S, axis=-1) + np.linalg.norm(M - T, axis=-1)
+    # the path is convex along the axis: bisect its slope between S and T
+    lo, hi = np.full_like(phi, min(S[0], T[0])), np.full_like(phi, max(S[0], T[0]))
+    for _ in range(n_bisect):
+        X = 0.5 * (lo + hi)
+        up = total(X + 1e-7) > total(X - 1e-7)
+        hi, lo = np.where(up, X, hi), np.where(up, lo, X)
+    X = 0.5 * (lo + hi)
+    f0, h = total(X), 1e-2
+    return f0, (total(X + h) - 2 * f0 + total(X - h)) / h ** 2
+
+
+def _cell_ref_d2(S, T, a, hc, lo, hi, w_lo, w_hi, phi_flat, n=40001):
+    """The Kirchhoff integral over [lo, hi] of the arc (sin^2 tapers over w_lo, w_hi),
+    the axial coordinate by stationary phase from exact 3D paths, relative to the tangent
+    plane at phi_flat (its integral the same way over +-3 m)."""
+    k = 2 * math.pi / LAM
+    S, T = np.asarray(S, float), np.asarray(T, float)
+    phi = np.linspace(lo, hi, n)
+    w = np.ones(n)
+    e = phi < lo + w_lo
+    w[e] = np.sin(0.5 * math.pi * (phi[e] - lo) / w_lo) ** 2
+    e = phi > hi - w_hi
+    w[e] = np.sin(0.5 * math.pi * (hi - phi[e]) / w_hi) ** 2
+    f0, c2 = _path3d(S, T, a, hc, phi)
+    curved = np.sum(np.sqrt(2 * math.pi / (k * c2)) * w * a * (phi[1] - phi[0])
+                    * np.exp(-1j * k * f0))
+    t = np.linspace(-3.0, 3.0, n)
+    x0 = np.array([a * math.sin(phi_flat), hc + a * math.cos(phi_flat)])
+    tau = np.array([math.cos(phi_flat), -math.sin(phi_flat)])
+
+    def total(X):
+        M = np.stack([X, x0[0] + t * tau[0], x0[1] + t * tau[1]], -1)
+        return np.linalg.norm(M - S, axis=-1) + np.linalg.norm(M - T, axis=-1)
+    X, h = np.zeros(n) + 0.5 * (S[0] + T[0]), 1e-3
+    for _ in range(60):
+        g0, gp, gm = total(X), total(X + h), total(X - h)
+        X = X - np.clip((gp - gm) / (2 * h) / np.maximum((gp - 2 * g0 + gm) / h ** 2, 1e-9),
+                        -5.0, 5.0)
+    g0, h = total(X), 1e-2
+    amp = np.sqrt(2 * math.pi / (k * (total(X + h) - 2 * g0 + total(X - h)) / h ** 2))
+    flat = np.sum(amp * np.exp(-(t / 2.7) ** 16) * (t[1] - t[0]) * np.exp(-1j * k * g0))
+    return abs(curved / flat) ** 2
+
+
+def _stationary_3d(S, T, a, hc, half, n=20001):
+    """The exact circle's stationary angles of the 3D path on |phi| <= half, and the
+    path there (brute force)."""
+    phi = np.linspace(-half, half, n)
+    f, _ = _path3d(S, T, a, hc, phi)
+    j = np.flatnonzero(np.sign(np.diff(f)[1:]) != np.sign(np.diff(f)[:-1])) + 1
+    return phi[j], f[j]
+
+
+def _pub(P):
+    S = np.array([0.0, PUB_R[0], PUB_R[1] + PUB_HC])
+    T = np.array([P[2], P[0], P[1] + PUB_HC])
+    return S, T
+
+
+def test_the_cells_split_the_arc_between_the_circles_stationary_points():
+    """walls.arc_cells against stationary points found by brute force on the exact 3D
+    paths: a bounce's cell holds its stationary point (and any whose path is within a
+    wavelength) untapered and ends halfway to the next; cells of one path do not overlap;
+    a facet's specular angle the circle lacks is a cell of its own."""
+    S, T = _pub(PUB_TWO)
+    sp, fs = _stationary_3d(S, T, PUB_A, PUB_HC, PUB_HALF)
+    # the foot of the far wall twice, and the radar's own wall beside it
+    assert len(sp) == 3 and (np.abs(np.diff(fs)) >= LAM).all()      # three groups
+    args = [np.full(3, v) for v in (*PUB_R, *PUB_TWO)]
+    lo, hi, w_lo, w_hi = walls.arc_cells(*args, PUB_A, PUB_HALF, LAM, sp + 1e-3)
+    mid = 0.5 * (sp[1:] + sp[:-1])
+    np.testing.assert_allclose(lo, [-PUB_HALF, *mid], atol=3e-3)
+    np.testing.assert_allclose(hi, [*mid, PUB_HALF], atol=3e-3)
+    assert (lo + w_lo < sp).all() and (sp < hi - w_hi).all()          # untapered there
+    assert (hi[:-1] <= lo[1:] + 1e-3).all()       # no overlap (but the guesses' offset)
+    # the dark side of a fold caustic: the circle's one stationary point is the radar's
+    # own wall; the facets' specular angle there is a cell of its own, up to halfway
+    S, T = _pub(PUB_DARK)
+    sp, _ = _stationary_3d(S, T, PUB_A, PUB_HC, PUB_HALF)
+    assert len(sp) == 1 and sp[0] > 0.9
+    lo, hi, _, _ = walls.arc_cells(*(np.array([v]) for v in (*PUB_R, *PUB_DARK)), PUB_A,
+                                   PUB_HALF, LAM, np.array([-1.652]))
+    assert lo[0] == -PUB_HALF and hi[0] == pytest.approx(0.5 * (sp[0] - 1.652), abs=3e-3)
+
+
+@pytest.mark.parametrize("P, guess", [(PUB_TWO, -1.742), (PUB_TWO, -1.134),
+                                      (PUB_DARK, -1.652)])
+def test_a_cells_focusing_is_the_brute_force_integral_over_it(P, guess):
+    """walls.arc_cell_d2 (the unfolded path, the compiled sum) against the integral over
+    the same cell from exact 3D paths (40001 samples, Newton along the axis per angle),
+    within 0.5 dB; at the dark side of a fold caustic (no stationary point: geometrical
+    optics there gave a facet's 37 dB, the lit-arc bound 37 dB) it is far below the bound."""
+    args = [np.array([v]) for v in (*PUB_R, *P)]
+    got = walls.arc_cell_d2(*args, PUB_A, PUB_HALF, LAM, np.array([guess]))[0]
+    lo, hi, w_lo, w_hi = (x[0] for x in walls.arc_cells(*args, PUB_A, PUB_HALF, LAM,
+                                                         np.array([guess])))
+    S, T = _pub(P)
+    ref = _cell_ref_d2(S, T, PUB_A, PUB_HC, lo, hi, w_lo, w_hi, guess)
+    assert abs(10 * math.log10(got / ref)) < 0.5, (got, ref)
+    if P is PUB_DARK:
+        L = 1.0 / (1 / 20.0 + 1 / 40.0)
+        bound = (PUB_A * 2 * PUB_HALF) ** 2 / (LAM * L)
+        assert 10 * math.log10(bound / got) > 20
+
+
+def test_the_compiled_cell_sum_equals_the_numpy_reference():
+    rng = np.random.default_rng(7)
+    K = 60
+    nR, zR = rng.uniform(-4, 4, K), rng.uniform(-1.5, 3.5, K)
+    nP, zP = rng.uniform(-4, 4, K), rng.uniform(-1.5, 0.5, K)
+    xtot = rng.uniform(20, 300, K)
+    phi = rng.uniform(-2.0, 2.0, K)
+    got = walls.arc_cell_d2(nR, zR, nP, zP, xtot, 5.5, 2.2, LAM, phi)
+    walls.USE_KERNELS = False
+    try:
+        ref = walls.arc_cell_d2(nR, zR, nP, zP, xtot, 5.5, 2.2, LAM, phi)
+    finally:
+        walls.USE_KERNELS = True
+    np.testing.assert_allclose(got, ref, rtol=1e-9)
+    assert np.isfinite(ref).all() and ref.max() > 1.0
+
+
+def test_where_the_window_does_not_converge_the_loss_is_the_cells(monkeypatch):
+    """bounce_losses_db: a bounce whose window never converges (forced) takes the cell's
+    integral, not geometrical optics capped by the lit arc."""
+    P = PUB_TWO
+    S, T = _pub(P)
+    q = np.array([[25.0, PUB_A * math.sin(-1.742), PUB_HC + PUB_A * math.cos(-1.742)]])
+    k = (q - S) / np.linalg.norm(q - S)
+    n = -np.array([[0.0, math.sin(-1.742), math.cos(-1.742)]])
+    axis = np.array([[1.0, 0.0, 0.0]])
+    s1, s2 = np.linalg.norm(q - S, axis=1), np.linalg.norm(T - q, axis=1)
+    sec = (np.array([PUB_R[0]]), np.array([PUB_R[1]]), np.array([P[0]]), np.array([P[1]]),
+           np.array([P[2]]), np.array([PUB_HALF]), np.array([-1.742]))
+    go, _ = walls.bounce_losses_db(k, n, axis, s1, s2, "steel", F, "V", PUB_A,
+                                   PUB_A * 2 * PUB_HALF)
+    monkeypatch.setattr(walls, "CAUSTIC_GO_D2", -1.0)          # every bounce near
+    monkeypatch.setattr(walls, "KIRCHHOFF_AGREE_DB", -1.0)     # never converged
+    got, _ = walls.bounce_losses_db(k, n, axis, s1, s2, "steel", F, "V", PUB_A,
+                                    PUB_A * 2 * PUB_HALF, section=sec)
+    cell = walls.arc_cell_d2(*(x for x in sec[:5]), PUB_A, sec[5], LAM, sec[6])[0]
+    steel = walls.bounce_losses_db(k, n, axis, s1, s2, "steel", F, "V", None)[0]
+    assert got[0] == pytest.approx(steel[0] - 10 * math.log10(cell), abs=1e-9)
+    assert abs(got[0] - go[0]) > 0.3
