@@ -676,7 +676,10 @@ def test_the_cells_split_the_arc_between_the_circles_stationary_points():
     mid = 0.5 * (sp[1:] + sp[:-1])
     np.testing.assert_allclose(lo, [-PUB_HALF, *mid], atol=3e-3)
     np.testing.assert_allclose(hi, [*mid, PUB_HALF], atol=3e-3)
-    assert (lo + w_lo < sp).all() and (sp < hi - w_hi).all()          # untapered there
+    # tapered over the outer half of the way from each side to its point, untapered there
+    np.testing.assert_allclose(w_lo, 0.5 * (sp + 1e-3 - lo), atol=3e-3)
+    np.testing.assert_allclose(w_hi, 0.5 * (hi - sp - 1e-3), atol=3e-3)
+    assert (lo + w_lo < sp).all() and (sp < hi - w_hi).all()
     assert (hi[:-1] <= lo[1:] + 1e-3).all()       # no overlap (but the guesses' offset)
     # the dark side of a fold caustic: the circle's one stationary point is the radar's
     # own wall; the facets' specular angle there is a cell of its own, up to halfway
