@@ -124,16 +124,18 @@ class RadarSpec:
     azimuth_mode: str = "arrival"         # order-2 azimuth: "arrival" or "mimo" (mean of
     #                                       departure and arrival, Mosaic Section 3)
     wall_model: str = "specular"          # "specular" image method or "relay" scatterer
-    # loss of a wall bounce (WALL_REFLECTIONS): "constant" per material
-    # (surface.MATERIAL_LOSS_DB); "fresnel": ITU-R P.2040 Fresnel at the bounce's grazing
-    # angle for this radar's polarisation and the roughness factor; "physical": that and
-    # the curved section's focusing (radar_model/walls.py)
-    wall_reflection: str = "constant"
-    # vehicles' scattering centres (radar_model/vehicles.py): "grid" (a regular grid,
-    # the class's RCS split evenly: the model before issue 14), "per_face" (the
-    # templates shipped in radar_model/templates/, per class and face, with a flatbed's
-    # cab and load bed and the box bodies' sides as mirrors) or a folder of <class>.toml
-    vehicle_templates: str = "grid"
+    # loss of a wall bounce (WALL_REFLECTIONS): "physical" (the default since issue 14):
+    # ITU-R P.2040 Fresnel at the bounce's grazing angle for this radar's polarisation,
+    # the roughness factor and the curved section's focusing (radar_model/walls.py);
+    # "fresnel": without the focusing; "constant": the loss per material of
+    # surface.MATERIAL_LOSS_DB (6 dB concrete: the model before issue 14)
+    wall_reflection: str = "physical"
+    # vehicles' scattering centres (radar_model/vehicles.py): "per_face" (the default
+    # since issue 14: the templates shipped in radar_model/templates/, per class and
+    # face, with a flatbed's cab and load bed and the box bodies' sides as mirrors),
+    # "grid" (a regular grid, the class's RCS split evenly: the model before issue 14)
+    # or a folder of <class>.toml
+    vehicle_templates: str = "per_face"
     road_bounces: bool = False            # road-surface facets as reflectors
     roughness_lobe_rad: float = 0.0       # rough walls (Mosaic 2.4): besides the specular
     roughness_loss_db: float = 10.0       # facet, its neighbours in the branch scatter too,

@@ -222,10 +222,10 @@ class Demand:
     vehicles: tuple[ScriptedVehicle, ...] = ()
     flows: tuple[Flow, ...] = ()
     events: tuple[Event, ...] = field(default=())
-    # s a lane change takes (SUMO's continuous lane change, simulation.py); 0: SUMO's
-    # instantaneous change (a jump of one lane width in one 0.1 s step); the published average is
-    # simulation.LANE_CHANGE_DURATION_S (5 s)
-    lane_change_duration_s: float = 0.0
+    # s a lane change takes (SUMO's continuous lane change, simulation.py): by default
+    # the published average, simulation.LANE_CHANGE_DURATION_S (5 s; issue 14); 0: SUMO's
+    # instantaneous change (a jump of one lane width in one 0.1 s step)
+    lane_change_duration_s: float = 5.0
 
     def __post_init__(self):
         object.__setattr__(self, "vehicles", tuple(self.vehicles))

@@ -65,8 +65,8 @@ def front_to_center(x_front, y_front, heading, length):
             np.asarray(y_front) - half * np.sin(heading))
 
 
-#: Time a lane change takes, s, as published (Demand.lane_change_duration_s sets it per
-#: scenario, 0 by default until the library is re-baselined with it): SUMO's simple
+#: Time a lane change takes, s, as published (Demand.lane_change_duration_s, its
+#: default, sets it per scenario; 0 is SUMO's instantaneous change): SUMO's simple
 #: continuous lane-change model (--lanechange.duration; 0 = SUMO's instantaneous change,
 #: a jump of one lane width, 4.0-4.4 m, in one step). Toledo & Zohar, "Modeling Duration
 #: of Lane Changes", Transportation Research Record 1999, 2007, summarise earlier studies

@@ -16,6 +16,12 @@ from sumo_networks import geometry
 from sumo_networks.simulation import VEHICLE_STATE_DTYPE
 from sumo_networks.vtypes import vehicle_class
 
+#: The radar model before issue 14 (6 dB per concrete bounce, the regular grid of
+#: scattering centres): the known-value tests of the image method and Mosaic Eq. 1 work
+#: their values by hand for it; the physical walls and templates have their own
+#: (tests/test_walls.py, tests/test_reflectors.py).
+PRE14 = {"wall_reflection": "constant", "vehicle_templates": "grid"}
+
 
 def vehicle(vid, vclass, spec, s, n, speed=15.0, direction=1.0):
     """One vehicle state: box centre at road frame (s, n), heading along the road."""

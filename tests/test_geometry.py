@@ -137,7 +137,7 @@ def test_the_arc_preset_is_one_bend_seen_the_same_from_both_portals():
     radar at the exit sees the mirror image of what one at the entrance sees: a truck
     and a car at stations s and L - s (the same lanes, driving away / towards) give the
     same direct ranges, and the multipath ranges of the exit are the entrance's."""
-    from helpers import states, vehicle
+    from helpers import PRE14, states, vehicle
 
     from sumo_networks import geometry
 
@@ -158,7 +158,7 @@ def test_the_arc_preset_is_one_bend_seen_the_same_from_both_portals():
     assert a3 == 0.0 and radius.min() == pytest.approx(2000.0, rel=1e-6)
     assert radius.max() / radius.min() - 1 < 0.024
     assert t.min_curvature_radius_m == pytest.approx(2000.0, rel=1e-6)
-    ideal = RadarSpec(ideal=True)
+    ideal = RadarSpec(ideal=True, **PRE14)
     out = {}
     for place, sign in (("entrance", 1), ("exit", -1)):
         radar = Radar(t, ideal, placement_pose(t, place))

@@ -14,6 +14,7 @@ from radar_model.paths import mirror, mirror_vectors, specular_points
 from sumo_networks import geometry, preset
 from sumo_networks.simulation import VEHICLE_STATE_DTYPE
 from sumo_networks.vtypes import vehicle_class
+from helpers import PRE14
 
 STRAIGHT, CURVED = preset("straight"), preset("curved")
 
@@ -192,9 +193,9 @@ def test_measurement_noise_is_zero_mean_with_the_spec_spreads():
     # spread and bias: measured 0.91, 1.10, 0.93 sd and -0.23 sd bias in azimuth)
     spec = STRAIGHT
     pose = placement_pose(spec, "entrance")
-    rs = RadarSpec(measurement="points", clutter_per_frame=0.0, pfa=1 - 1e-12)
+    rs = RadarSpec(measurement="points", clutter_per_frame=0.0, pfa=1 - 1e-12, **PRE14)
     radar = Radar(spec, rs, pose, seed=3)
-    ideal = Radar(spec, RadarSpec(ideal=True, pfa=1 - 1e-12), pose)
+    ideal = Radar(spec, RadarSpec(ideal=True, pfa=1 - 1e-12, **PRE14), pose)
     err = {"range": [], "azimuth": [], "v_d": []}
     for k in range(150):
         veh = _vehicles(spec, [("a", "car", 150.0 + 0.1 * k, -2.0)])

@@ -18,7 +18,7 @@ from sumo_networks import preset
 from twin.bridge import detector_params
 from twin.oracle import ORACLES, Oracle, true_sector
 
-from helpers import states, vehicle
+from helpers import PRE14, states, vehicle
 
 
 def frame(name="straight", ideal=True, clutter=0.0, seed=1):
@@ -273,7 +273,7 @@ def test_on_hand_built_frames_the_oracle_never_scores_below_ghost_removal(tunnel
     # ``gap`` m beyond it in the same lane, both at 15 m/s, 1.5 s of frames (ideal)
     spec = preset(tunnel)
     pose = placement_pose(spec, placement, 5.1)
-    radar = Radar(spec, RadarSpec(ideal=True), pose, seed=1)
+    radar = Radar(spec, RadarSpec(ideal=True, **PRE14), pose, seed=1)
     params = detector_params(spec, pose)
     gr, orc = detector.make("ghost_removal", params), Oracle("oracle", params)
     for k in range(15):

@@ -25,7 +25,7 @@ from sumo_networks import TunnelSpec, geometry, preset
 from twin.bridge import detector_params
 from twin.scoring import score_method
 
-from helpers import states, traffic, vehicle
+from helpers import PRE14, states, traffic, vehicle
 
 STRAIGHT, CURVED = preset("straight"), preset("curved")
 
@@ -168,7 +168,7 @@ def test_snr_and_range_of_every_order_from_path_lengths_and_wall_loss(spec):
         order 2: ... + 10 log(cos psi_R cos psi_Q) - 20 log(L_d/R_ref) - 20 log(L_w/R_ref) - Gamma_dB
 
     and the reported range is L_d, L_w and (L_d + L_w) / 2."""
-    radar_spec = RadarSpec(ideal=True, pfa=0.9999)      # threshold -40 dB: every path
+    radar_spec = RadarSpec(ideal=True, pfa=0.9999, **PRE14)   # threshold -40 dB: every path
     pose = placement_pose(spec, "entrance")
     radar = Radar(spec, radar_spec, pose)
     R = radar.xyz
@@ -221,7 +221,7 @@ def test_relay_wall_model_is_mosaic_eq1_with_the_wall_as_a_fresnel_zone_scattere
                  - 10 log(L_d^2 a^2 b^2 / R_ref^4)"""
     spec = STRAIGHT
     # a very sensitive radar so that every path is reported, whatever its power
-    radar_spec = RadarSpec(ideal=True, snr_ref_db=150.0, wall_model="relay")
+    radar_spec = RadarSpec(ideal=True, snr_ref_db=150.0, wall_model="relay", **PRE14)
     radar = Radar(spec, radar_spec, placement_pose(spec, "entrance"))
     R = radar.xyz
     veh = states(vehicle("a", "car", spec, 160.0, -2.0))
@@ -307,7 +307,7 @@ def test_curve_tangents_solve_eq23_as_a_plain_root_finder_does(rng):
 
 
 def _ideal_frame(spec, vehicles):
-    radar = Radar(spec, RadarSpec(ideal=True), placement_pose(spec, "entrance"))
+    radar = Radar(spec, RadarSpec(ideal=True, **PRE14), placement_pose(spec, "entrance"))
     return radar, radar.frame(vehicles, 0.0).points
 
 

@@ -19,10 +19,10 @@ from radar_model.surface import sector_angle_for_error
 from sumo_networks import geometry, preset
 from sumo_networks.simulation import VEHICLE_STATE_DTYPE
 
-from helpers import states, traffic, vehicle
+from helpers import PRE14, states, traffic, vehicle
 
 STRAIGHT, CURVED = preset("straight"), preset("curved")
-IDEAL = RadarSpec(ideal=True)
+IDEAL = RadarSpec(ideal=True, **PRE14)
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ from radar_model.scene import scattering_centres
 from sumo_networks import preset
 
 STRAIGHT, CURVED = preset("straight"), preset("curved")
-IDEAL = RadarSpec(ideal=True)
+IDEAL = RadarSpec(ideal=True, **helpers.PRE14)
 
 
 def states(spec, rows):

@@ -188,7 +188,8 @@ def test_a_yawed_truck_side_ghost_follows_the_tilted_image():
 
 def test_grid_templates_have_no_vehicle_mirrors():
     v, _ = _mirror_case()
-    radar = Radar(TUNNEL, RadarSpec(ideal=True), placement_pose(TUNNEL, "entrance"))
+    radar = Radar(TUNNEL, RadarSpec(ideal=True, vehicle_templates="grid"),
+                  placement_pose(TUNNEL, "entrance"))
     sc, bn = radar.propagate(v)
     assert sc.mirrors is None
     assert set(radar.paths(sc, bn).reflector.tolist()) <= {"", "wall"}

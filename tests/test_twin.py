@@ -314,9 +314,11 @@ def test_library_scenario_meets_its_bounds_and_shows_the_effects(path):
     where ghost paths exist, mmtunnel recovers occluded vehicles raw cannot; inside the
     unrecoverable shadow no method sees the occluded car.
 
-    Occluded recall, measured: mmtunnel 0.161 / 0.147 against raw 0.028 / 0.021
-    (entrance / exit), so "> raw + 0.1"; the points mode gave 0.336 / 0.224 against
-    none ("> raw + 0.2" before array mode was the default). The mechanism: the array
+    Occluded recall, measured with issue 14's physics (per_face templates, physical
+    walls): mmtunnel 0.291 / 0.252 against raw 0.060 / 0.042 (entrance / exit; reachable
+    1.00 / 0.76 against 0.14 / 0.05), so "> raw + 0.1"; before it 0.161 / 0.147 against
+    0.028 / 0.021; the points mode gave 0.336 / 0.224 against none ("> raw + 0.2"
+    before array mode was the default). The mechanism (before issue 14): the array
     reports a ghost of the hidden car in 18 / 16 frames against the points mode's
     43 / 41, and where it does mmtunnel recovers the car in 78 % / 81 % of them
     (reachable recall below). Found why (entrance, every occluded vehicle-frame with a

@@ -290,16 +290,16 @@ def test_a_valid_scenario_loads_to_the_same_objects():
     scn = from_dict(base, source="base.toml")
     text = repr((scn.tunnel, scn.radar_spec, scn.radar_pose, scn.published_pose, scn.demand,
                  scn.algorithm, scn.calibration, scn.expect, scn.methods, scn.radar_seed))
-    # issue 14 added RadarSpec.wall_reflection (default "constant"): cut from the repr, the
-    # digest is the one before
-    assert ", wall_reflection='constant'" in text
-    text = text.replace(", wall_reflection='constant'", "")
-    # and Demand.lane_change_duration_s (default 0: SUMO's instantaneous change, as before)
-    assert ", lane_change_duration_s=0.0" in text
-    text = text.replace(", lane_change_duration_s=0.0", "")
-    # and RadarSpec.vehicle_templates (default "grid": the centres before)
-    assert ", vehicle_templates='grid'" in text
-    text = text.replace(", vehicle_templates='grid'", "")
+    # issue 14 added RadarSpec.wall_reflection (default "physical"): cut from the repr,
+    # the digest is the one before
+    assert ", wall_reflection='physical'" in text
+    text = text.replace(", wall_reflection='physical'", "")
+    # and Demand.lane_change_duration_s (default 5 s, the published average)
+    assert ", lane_change_duration_s=5.0" in text
+    text = text.replace(", lane_change_duration_s=5.0", "")
+    # and RadarSpec.vehicle_templates (default "per_face")
+    assert ", vehicle_templates='per_face'" in text
+    text = text.replace(", vehicle_templates='per_face'", "")
     # and TunnelSpec.fixtures (default none)
     assert ", fixtures=()" in text
     text = text.replace(", fixtures=()", "")

@@ -395,7 +395,7 @@ def _traffic(traffic: dict, tunnel: TunnelSpec, duration, source: str) -> Demand
             raise ScenarioError(f"{source}: traffic.event[{i}].kind must be one of "
                                 f"{', '.join(EVENT_KINDS)}, got {kind!r}")
         events.append(_entry(EVENT_KINDS[kind], e, f"traffic.event[{i}]", source))
-    lcd = traffic.get("lane_change_duration_s", 0.0)
+    lcd = traffic.get("lane_change_duration_s", Demand.lane_change_duration_s)
     if not (isinstance(lcd, (int, float)) and not isinstance(lcd, bool)):
         raise ScenarioError(f"{source}: traffic: lane_change_duration_s must be a number in "
                             f"[0, 60] s, got {lcd!r}")
