@@ -2,9 +2,11 @@
 trucks, both lanes, 60-340 m) in the straight and curved presets, all three path
 orders on, default (non-ideal) radar, in both measurement modes ("points" and
 "array", issue 13) interleaved in one run, so their ratio is measured on one machine
-state. Prints one JSON object per preset and mode, then per preset the ratio
+state. The radar is the default one (since issue 14: per_face templates, physical
+walls). Prints one JSON object per preset and mode, then per preset the ratio
 array / points of the time per frame, and for array mode the time per frame at
-3, 6, 12 and 24 vehicles (it should grow linearly)."""
+3, 6, 12 and 24 vehicles (it should grow linearly). --walls: physical over constant
+walls; --reflectors: the vehicle mirrors and fixtures over the same radar without."""
 
 from __future__ import annotations
 
@@ -50,11 +52,14 @@ def _time(radar, scenes, frames):
     return time.perf_counter() - t0, counts, orders
 
 
-#: The fixtures of the reflector benchmark (issue 14): jet fans every 100 m and a row of
-#: luminaires every 12 m 3 m off the axis (flicker rule: > 8.9 m at 80 km/h,
+#: The fixtures of the reflector benchmark (issue 14): jet fans every 100 m; lamps every
+#: 100 m (the issue's "lamp rows every ~100 m"); and a row of luminaires every 12 m 3 m
+#: off the axis (a lighting row: flicker rule > 8.9 m at 80 km/h,
 #: docs/research/issue14/sources.md 4).
-FIXTURES = ({"kind": "jet_fan", "first_m": 50.0, "spacing_m": 100.0},
-            {"kind": "luminaire", "first_m": 6.0, "spacing_m": 12.0, "lateral_m": 3.0})
+JET_FANS = {"kind": "jet_fan", "first_m": 50.0, "spacing_m": 100.0}
+LAMPS_100 = {"kind": "luminaire", "first_m": 0.0, "spacing_m": 100.0, "lateral_m": 3.0}
+LIGHTING_ROW = {"kind": "luminaire", "first_m": 6.0, "spacing_m": 12.0, "lateral_m": 3.0}
+FIXTURES = (JET_FANS, LIGHTING_ROW)
 
 
 def no_mirrors(folder: Path) -> str:
@@ -70,13 +75,19 @@ def no_mirrors(folder: Path) -> str:
 
 
 def bench(name: str, frames: int = 400, measurement: str = "points", n: int = 12,
-          templates: str = "grid", fixtures: tuple = (), walls: str = "constant") -> dict:
+          templates: str | None = None, fixtures: tuple = (), walls: str | None = None
+          ) -> dict:
+    """One radar's frames/s; templates and walls None: the RadarSpec defaults (since
+    issue 14 per_face and physical; before it the grid and the constant loss)."""
     spec = preset(name)
     if fixtures:
         spec = dataclasses.replace(spec, fixtures=fixtures)
-    radar = Radar(spec, RadarSpec(measurement=measurement, vehicle_templates=templates,
-                                  wall_reflection=walls),
+    default = RadarSpec()
+    radar = Radar(spec, RadarSpec(measurement=measurement,
+                                  vehicle_templates=templates or default.vehicle_templates,
+                                  wall_reflection=walls or default.wall_reflection),
                   placement_pose(spec, "entrance"), seed=1)
+    templates = radar.spec.vehicle_templates
     scenes = [traffic(spec, n=n, seed=k) for k in range(8)]
     radar.frame(scenes[0], 0.0)
     dt, counts, orders = _time(radar, scenes, frames)
@@ -153,7 +164,7 @@ if __name__ == "__main__":
                     print(json.dumps(compare_walls(name, mode, tpl)), flush=True)
         sys.exit(0)
     if "--reflectors" in sys.argv:
-        for fx in (FIXTURES[:1], FIXTURES):     # jet fans; and a luminaire row too
+        for fx in ((JET_FANS,), (JET_FANS, LAMPS_100), FIXTURES):   # the row: a stress case
             for name in ("straight", "curved"):
                 for mode in ("points", "array"):
                     print(json.dumps(compare_reflectors(name, mode, fx)), flush=True)
