@@ -46,7 +46,11 @@ incident unit direction k (from the radar's side towards Q), grazing angle psi
    crown's caustic with s1 = s2 = a / sin psi the path length is the same over the
    whole arc). So the cap is the integral's one sure bound, |integral| <= W, the width
    of the lit arc (the cross-section's arc length a x arc span, at most): D^2 <=
-   W^2 / (lambda L). Not modelled: the curve in plan (a curved tunnel's side walls
+   W^2 / (lambda L). Near the caustic (GO above CAUSTIC_GO_D2) the integral itself is
+   taken (kirchhoff_d2: a window about the specular angle, where it converges; else
+   arc_cell_d2: the bounce's cell of the arc between the circle's stationary points);
+   the cap stays only where R or P lies outside the bounce segment's circle (a curved
+   tunnel's far end). Not modelled: the curve in plan (a curved tunnel's side walls
    focus or defocus too, kappa = 2 / (R_plan sin psi) in the plane of incidence, about
    half the cross-section's at 4.7 deg for R_plan = 2000 m; found in review).
 5. **Order 3** (radar -> Q -> P -> Q -> radar): the field is followed through both
@@ -236,8 +240,9 @@ KIRCHHOFF_AGREE_DB = 0.5
 KIRCHHOFF_SAMPLES = 129
 KIRCHHOFF_MAX_SAMPLES = 16385
 #: The specular angle is accepted when the phase's slope there, over one scale, is below
-#: this (rad); otherwise (no stationary point on the lit arc, or R or P outside the
-#: segment's circle) geometrical optics stays.
+#: this (rad); otherwise (no stationary point on the lit arc) the bounce takes the cell
+#: integral (arc_cell_d2), and where R or P lies outside the segment's circle geometrical
+#: optics stays, capped by the lit arc.
 KIRCHHOFF_STATIONARY_RAD = 0.3
 
 
@@ -296,9 +301,10 @@ def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
     scales either side of the exact specular angle (Newton from ``phi_guess``, kept on
     the lit arc |phi| <= ``arc_half``), sampled finely enough for the phase. The flat
     mirror: the tangent plane's stationary-phase value. NaN where there is no
-    stationary point on the lit arc (KIRCHHOFF_STATIONARY_RAD) or R or P lies outside
-    the circle (a curved tunnel's far end, seen in the bounce's segment frame): the
-    caller keeps geometrical optics there. Cross-section coordinates from the circle's
+    stationary point on the lit arc (KIRCHHOFF_STATIONARY_RAD), where the window has not
+    converged, or where R or P lies outside the circle (a curved tunnel's far end, seen
+    in the bounce's segment frame): bounce_losses_db then takes arc_cell_d2, or
+    (outside the circle) geometrical optics capped by the lit arc. Cross-section coordinates from the circle's
     centre, m (K,) each; xtot (K,) the axial distance R to P."""
     k = 2 * np.pi / wavelength_m
     nR, zR, nP, zP, xtot = (np.asarray(v, float) for v in (nR, zR, nP, zP, xtot))
@@ -391,21 +397,30 @@ def _flat_abs(nR, zR, nP, zP, xtot, a, k, phi):
 CELL_SCAN = 2049
 
 
-def arc_cells(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi):
-    """(lo, hi, w_lo, w_hi) (K,) each: the part of the lit arc |phi| <= arc_half
-    that belongs to the bounce at ``phi`` (arc_cell_d2). The exact circle's stationary
-    points of the path (R -> arc -> P) are found on a CELL_SCAN scan; consecutive ones
-    whose path lengths differ by less than a wavelength are one group (their phases
-    differ by under 2 pi: not separable rays, the caustic's Airy regime); the bounce's
-    own angle phi joins them as a point, so its group is the one whose path it is
-    within a wavelength of (or a group of its own), and its cell runs to the
-    midpoints towards the neighbouring groups or to the arc's ends, each side tapered
-    (sin^2) over the outer half of the way from it to the group (w_lo, w_hi; at the
-    arc's ends as kirchhoff_d2's window: the edge's diffraction is not modelled). No
-    stationary point on the arc: the whole arc, its outer quarters tapered."""
+def arc_cells(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi, path=None):
+    """(lo, hi, w_lo, w_hi, own) (K,) each: the part of the lit arc |phi| <= arc_half
+    that belongs to the bounce at ``phi`` (arc_cell_d2), and whether the bounce owns it.
+    The exact circle's stationary points of the path (R -> arc -> P) are found on a
+    CELL_SCAN scan; the angles of every bounce of the same path (``path``: (K,) labels,
+    one per path of one R, P and segment frame; None: each bounce its own) join them
+    as points. Consecutive points whose path lengths differ by less than a wavelength
+    are one group (their phases differ by under 2 pi: not separable rays, the caustic's
+    Airy regime); a bounce's group is the one its own angle falls in (a stationary
+    point's when within a wavelength of its path, its Fresnel zone; else a group of its
+    own: the dark side of a fold caustic, where the facets see a specular point the
+    circle lacks). Its cell runs to the midpoints towards the neighbouring groups or to
+    the arc's ends, each side tapered (sin^2) over the outer half of the way from it to
+    the group (w_lo, w_hi; at the arc's ends as kirchhoff_d2's window: the edge's
+    diffraction is not modelled), so the cells of one path's bounces never overlap.
+    Where two bounces of one path fall in one group (one ray the facets see twice), the
+    one nearest the group's stationary points owns the cell and the others nothing
+    (own False; review rev14d: they had shared it). No stationary point and no other
+    bounce on the arc: the whole arc, its outer quarters tapered."""
     nR, zR, nP, zP, xtot, phi = (np.asarray(v, float) for v in (nR, zR, nP, zP, xtot, phi))
     arc_half = np.broadcast_to(np.asarray(arc_half, float), nR.shape)
+    phi = np.clip(phi, -arc_half, arc_half)
     K = len(nR)
+    path = np.arange(K) if path is None else np.asarray(path)
     u = np.linspace(-1.0, 1.0, CELL_SCAN)
     grid = arc_half[:, None] * u[None, :]                                    # (K, G)
     f = _section_path(grid, nR[:, None], zR[:, None], nP[:, None], zP[:, None],
@@ -413,29 +428,34 @@ def arc_cells(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi):
     d = np.diff(f, axis=1)
     lo, hi = -arc_half.copy(), arc_half.copy()
     w_lo, w_hi = 0.5 * arc_half.copy(), 0.5 * arc_half.copy()   # the whole arc's quarters
+    own = np.ones(K, bool)
     fg = _section_path(phi, nR, zR, nP, zP, xtot, a)[0]
     for i in range(K):
         j = np.flatnonzero(np.sign(d[i, 1:]) != np.sign(d[i, :-1])) + 1    # grid index
-        if not len(j):
+        mates = np.flatnonzero(path == path[i])                   # i and its path's others
+        if not len(j) and len(mates) == 1:
             continue                           # no stationary point: the whole arc
-        # the bounce's own angle among them: in a stationary point's group when within a
-        # wavelength of its path (its Fresnel zone), else a cell of its own (the dark
-        # side of a fold caustic, where the facets see a specular point the circle lacks)
-        sp = np.concatenate([grid[i, j], [phi[i]]])
-        fs = np.concatenate([f[i, j], [fg[i]]])
+        sp = np.concatenate([grid[i, j], phi[mates]])
+        fs = np.concatenate([f[i, j], fg[mates]])
+        tag = np.concatenate([np.full(len(j), -1), mates])     # -1: a stationary point
         order = np.argsort(sp, kind="stable")
-        sp, fs = sp[order], fs[order]
+        sp, fs, tag = sp[order], fs[order], tag[order]
         cut = np.abs(np.diff(fs)) >= wavelength_m      # a new group after this point
         gid = np.concatenate([[0], np.cumsum(cut)])
-        g = gid[np.flatnonzero(order == len(j))[0]]
-        inner = np.flatnonzero(gid == g)
+        inner = np.flatnonzero(gid == gid[np.flatnonzero(tag == i)[0]])
+        members = tag[inner]
+        twins = members[members >= 0]
+        if len(twins) > 1:                     # one ray seen by two facets: one owns it
+            stat = sp[inner][members < 0]
+            centre = stat.mean() if len(stat) else sp[inner].mean()
+            own[i] = twins[np.argmin(np.abs(phi[twins] - centre))] == i
         if inner[0] > 0:
             lo[i] = 0.5 * (sp[inner[0] - 1] + sp[inner[0]])
         if inner[-1] < len(sp) - 1:
             hi[i] = 0.5 * (sp[inner[-1]] + sp[inner[-1] + 1])
         w_lo[i] = 0.5 * (sp[inner[0]] - lo[i])
         w_hi[i] = 0.5 * (hi[i] - sp[inner[-1]])
-    return lo, hi, w_lo, w_hi
+    return lo, hi, w_lo, w_hi, own
 
 
 def _cell_sum_numpy(lo, hi, w_lo, w_hi, nR, zR, nP, zP, xtot, a, k, ph0, n
@@ -454,18 +474,20 @@ def _cell_sum_numpy(lo, hi, w_lo, w_hi, nR, zR, nP, zP, xtot, a, k, ph0, n
     return out
 
 
-def arc_cell_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi):
+def arc_cell_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi, path=None):
     """(K,) power of a bounce off the circular cross-section relative to the flat
     mirror tangent at ``phi`` (its facet's specular angle), where kirchhoff_d2's window
     does not converge (a sharp caustic, stationary points that merge, or a specular
     point by the arc's end): the same Kirchhoff integral (physical optics) over the
-    bounce's cell of the lit arc (arc_cells), so that two bounces of one path never
-    share a stationary point's power. Arguments as kirchhoff_d2's; R and P inside the
+    bounce's cell of the lit arc (arc_cells: ``path`` labels the bounces of one path),
+    so that two bounces of one path never share a stationary point's power (0 for a
+    bounce that does not own its cell). Arguments as kirchhoff_d2's; R and P inside the
     circle."""
     k = 2 * np.pi / wavelength_m
     nR, zR, nP, zP, xtot, phi = (np.asarray(v, float) for v in (nR, zR, nP, zP, xtot, phi))
-    lo, hi, w_lo, w_hi = arc_cells(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m,
-                                         phi)
+    lo, hi, w_lo, w_hi, own = arc_cells(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m,
+                                        phi, path)
+    phi = np.clip(phi, -np.asarray(arc_half, float), np.asarray(arc_half, float))
     # samples: the phase may move pi / 2 a step where it moves fastest (17 probes)
     probe = lo[:, None] + (hi - lo)[:, None] * np.linspace(0, 1, 17)[None, :]
     hs = 1e-5
@@ -483,7 +505,7 @@ def arc_cell_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi):
                         float(k), np.ascontiguousarray(ph0, dtype=float), n)
     else:
         sums = _cell_sum_numpy(*args, a, k, ph0, n)
-    return (sums / _flat_abs(nR, zR, nP, zP, xtot, a, k, phi)) ** 2
+    return np.where(own, (sums / _flat_abs(nR, zR, nP, zP, xtot, a, k, phi)) ** 2, 0.0)
 
 
 def bounce_losses_db(k, normal, axis, s1, s2, material_name: str, carrier_hz: float,
@@ -522,8 +544,11 @@ def bounce_losses_db(k, normal, axis, s1, s2, material_name: str, carrier_hz: fl
                 np.hypot(nP[near], zP[near]) < radius_m)
             if cell.any():
                 c = near[cell]
+                # the bounces of one path: one scatterer, one segment frame
+                _, path = np.unique(np.stack([nP[c], zP[c], xtot[c]], axis=1), axis=0,
+                                    return_inverse=True)
                 d2[c] = arc_cell_d2(nR[c], zR[c], nP[c], zP[c], xtot[c], radius_m,
-                                    arc_half[c], wl, phi[c])
+                                    arc_half[c], wl, phi[c], path.ravel())
         f = f * d2
     p1 = (one.real ** 2 + one.imag ** 2) * f
     p2 = (rt.real ** 2 + rt.imag ** 2) * f * f

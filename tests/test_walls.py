@@ -679,7 +679,8 @@ def test_the_cells_split_the_arc_between_the_circles_stationary_points():
     # the foot of the far wall twice, and the radar's own wall beside it
     assert len(sp) == 3 and (np.abs(np.diff(fs)) >= LAM).all()      # three groups
     args = [np.full(3, v) for v in (*PUB_R, *PUB_TWO)]
-    lo, hi, w_lo, w_hi = walls.arc_cells(*args, PUB_A, PUB_HALF, LAM, sp + 1e-3)
+    lo, hi, w_lo, w_hi, own = walls.arc_cells(*args, PUB_A, PUB_HALF, LAM, sp + 1e-3)
+    assert own.all()
     mid = 0.5 * (sp[1:] + sp[:-1])
     np.testing.assert_allclose(lo, [-PUB_HALF, *mid], atol=3e-3)
     np.testing.assert_allclose(hi, [*mid, PUB_HALF], atol=3e-3)
@@ -693,7 +694,7 @@ def test_the_cells_split_the_arc_between_the_circles_stationary_points():
     S, T = _pub(PUB_DARK)
     sp, _ = _stationary_3d(S, T, PUB_A, PUB_HC, PUB_HALF)
     assert len(sp) == 1 and sp[0] > 0.9
-    lo, hi, _, _ = walls.arc_cells(*(np.array([v]) for v in (*PUB_R, *PUB_DARK)), PUB_A,
+    lo, hi, _, _, _ = walls.arc_cells(*(np.array([v]) for v in (*PUB_R, *PUB_DARK)), PUB_A,
                                    PUB_HALF, LAM, np.array([-1.652]))
     assert lo[0] == -PUB_HALF and hi[0] == pytest.approx(0.5 * (sp[0] - 1.652), abs=3e-3)
 
@@ -707,7 +708,7 @@ def test_a_cells_focusing_is_the_brute_force_integral_over_it(P, guess):
     optics there gave a facet's 37 dB, the lit-arc bound 37 dB) it is far below the bound."""
     args = [np.array([v]) for v in (*PUB_R, *P)]
     got = walls.arc_cell_d2(*args, PUB_A, PUB_HALF, LAM, np.array([guess]))[0]
-    lo, hi, w_lo, w_hi = (x[0] for x in walls.arc_cells(*args, PUB_A, PUB_HALF, LAM,
+    lo, hi, w_lo, w_hi, _ = (x[0] for x in walls.arc_cells(*args, PUB_A, PUB_HALF, LAM,
                                                          np.array([guess])))
     S, T = _pub(P)
     ref = _cell_ref_d2(S, T, PUB_A, PUB_HC, lo, hi, w_lo, w_hi, guess)
@@ -757,3 +758,53 @@ def test_where_the_window_does_not_converge_the_loss_is_the_cells(monkeypatch):
     steel = walls.bounce_losses_db(k, n, axis, s1, s2, "steel", F, "V", None)[0]
     assert got[0] == pytest.approx(steel[0] - 10 * math.log10(cell), abs=1e-9)
     assert abs(got[0] - go[0]) > 0.3
+
+
+def test_two_facet_bounces_of_one_path_never_share_a_cell():
+    """(Review rev14d.) The bounces of one path (the same R, P and segment) partition the
+    arc between them: a bounce at the circle's one stationary point and a facet's
+    specular point on the dark side of a fold caustic get disjoint cells (the first had
+    taken the whole arc, the second a cell inside it); two facets whose specular angles
+    are both within a wavelength of one stationary point's path are one ray: one of them
+    owns its cell, the other gets no power, and the owner's value is the lone bounce's
+    (within 0.01 dB)."""
+    a, half = 5.6, 1.936
+    two = (0.0, 3.1, 2.0, -1.95, 129.52)
+    args = [np.full(2, v) for v in two]
+    phi = np.array([0.3085, 1.6055])
+    lo, hi, _, _, own = walls.arc_cells(*args, a, half, LAM, phi, path=np.array([0, 0]))
+    assert own.all() and hi[0] <= lo[1] + 1e-12 and lo[0] <= phi[0] <= hi[0]
+    alone = walls.arc_cells(*args, a, half, LAM, phi)
+    assert alone[1][0] == pytest.approx(half)              # alone, the whole arc
+    twins = (0.0, 3.1, 2.892, -1.5, 316.52)
+    args = [np.full(2, v) for v in twins]
+    phi = np.array([0.7935, 1.5671])
+    got = walls.arc_cell_d2(*args, a, half, LAM, phi, path=np.array([0, 0]))
+    assert (got > 0).sum() == 1
+    k = int(np.argmax(got))
+    lone = walls.arc_cell_d2(*(x[k:k + 1] for x in args), a, half, LAM, phi[k:k + 1])[0]
+    # the twin's angle widens the group's untapered part: within 0.01 dB
+    assert abs(10 * math.log10(got[k] / lone)) < 0.01
+
+
+def test_the_loss_groups_a_paths_bounces_into_cells(monkeypatch):
+    """bounce_losses_db labels the cell bounces of one path by their scatterer and
+    segment frame: two facet bounces of one path at one stationary point give one ray's
+    power, not two; a second path's bounce is not grouped with them."""
+    a, half = 5.6, 1.936
+    nR, zR, nP, zP, xt = 0.0, 3.1, 2.892, -1.5, 316.52
+    phi = np.array([0.7935, 1.5671, 0.7935])
+    nPs = np.array([nP, nP, nP - 0.2])                      # the third: another scatterer
+    q = np.stack([np.full(3, 100.0), a * np.sin(phi), 2.0 + a * np.cos(phi)], 1)
+    S = np.array([0.0, nR, zR + 2.0])
+    k = (q - S) / np.linalg.norm(q - S, axis=1)[:, None]
+    n = -np.stack([np.zeros(3), np.sin(phi), np.cos(phi)], 1)
+    axis = np.tile([1.0, 0.0, 0.0], (3, 1))
+    sec = (np.full(3, nR), np.full(3, zR), nPs, np.full(3, zP), np.full(3, xt),
+           np.full(3, half), phi)
+    monkeypatch.setattr(walls, "CAUSTIC_GO_D2", -1.0)          # every bounce near
+    monkeypatch.setattr(walls, "KIRCHHOFF_AGREE_DB", -1.0)     # never converged
+    s1 = np.full(3, 150.0)
+    got, _ = walls.bounce_losses_db(k, n, axis, s1, s1, "steel", F, "V", a, a * 2 * half,
+                                    section=sec)
+    assert (got[:2] > 250).sum() == 1 and got[2] < 250         # one of the twins: no power
