@@ -14,6 +14,19 @@ import numpy as np
 
 
 @numba.njit(cache=True)
+def _arc_point(phi, nR, zR, nP, zP, xtot, a):
+    """The path R -> arc point at phi -> P, axially stationary (walls._section_path),
+    and its stationary-phase amplitude 1 / sqrt((D / path)^3 (1 / dR + 1 / dP))."""
+    xn = a * math.sin(phi)
+    xz = a * math.cos(phi)
+    dR = math.hypot(nR - xn, zR - xz)
+    dP = math.hypot(nP - xn, zP - xz)
+    D = dR + dP
+    path = math.sqrt(xtot * xtot + D * D)
+    return path, 1.0 / math.sqrt((D / path) ** 3 * (1.0 / dR + 1.0 / dP))
+
+
+@numba.njit(cache=True)
 def _edge_taper(x, lo, hi, w_lo, w_hi):
     """1 on [lo, hi], 0 outside, falling as sin^2 over w_lo from lo and over w_hi to hi
     (a width 0 is a hard side: the surface's own end)."""
@@ -42,13 +55,7 @@ def cell_sum(lo, hi, w_lo, w_hi, nR, zR, nP, zP, xtot, a, k, ph0, n):
         im = 0.0
         for j in range(m):
             phi = lo[i] + dphi * j
-            xn = a * math.sin(phi)
-            xz = a * math.cos(phi)
-            dR = math.hypot(nR[i] - xn, zR[i] - xz)
-            dP = math.hypot(nP[i] - xn, zP[i] - xz)
-            D = dR + dP
-            path = math.sqrt(xtot[i] * xtot[i] + D * D)
-            amp = 1.0 / math.sqrt((D / path) ** 3 * (1.0 / dR + 1.0 / dP))
+            path, amp = _arc_point(phi, nR[i], zR[i], nP[i], zP[i], xtot[i], a)
             w = _edge_taper(phi, lo[i], hi[i], w_lo[i], w_hi[i])
             if j == 0 or j == m - 1:
                 w *= 0.5
@@ -77,13 +84,7 @@ def kirchhoff_sum(lo, hi, w_lo, w_hi, lo_in, hi_in, w_lo_in, w_hi_in, nR, zR, nP
         im1 = 0.0
         for j in range(m):
             phi = lo[i] + dphi * j
-            xn = a * math.sin(phi)
-            xz = a * math.cos(phi)
-            dR = math.hypot(nR[i] - xn, zR[i] - xz)
-            dP = math.hypot(nP[i] - xn, zP[i] - xz)
-            D = dR + dP
-            path = math.sqrt(xtot[i] * xtot[i] + D * D)
-            amp = 1.0 / math.sqrt((D / path) ** 3 * (1.0 / dR + 1.0 / dP))
+            path, amp = _arc_point(phi, nR[i], zR[i], nP[i], zP[i], xtot[i], a)
             ph = -k * (path - ph0[i])
             c = amp * math.cos(ph)
             s = amp * math.sin(ph)

@@ -497,12 +497,15 @@ def test_a_bad_wall_reflection_is_one_line_naming_the_field():
     assert RadarSpec().wall_reflection == "physical"        # the default since issue 14
 
 
+def _random_sections(rng, K):
+    """K random bounces in a cross-section of radius 5.5 m: radar and scatterer
+    coordinates from the circle's centre, 20-300 m apart along the tunnel."""
+    return (rng.uniform(-4, 4, K), rng.uniform(-1.5, 3.5, K), rng.uniform(-4, 4, K),
+            rng.uniform(-1.5, 0.5, K), rng.uniform(20, 300, K))
+
+
 def test_the_compiled_kirchhoff_sum_equals_the_numpy_reference():
-    rng = np.random.default_rng(5)
-    K = 200
-    nR, zR = rng.uniform(-4, 4, K), rng.uniform(-1.5, 3.5, K)
-    nP, zP = rng.uniform(-4, 4, K), rng.uniform(-1.5, 0.5, K)
-    xtot = rng.uniform(20, 300, K)
+    nR, zR, nP, zP, xtot = _random_sections(np.random.default_rng(5), 200)
     phi = np.arctan2(0.5 * (nR + nP), 3.0)
     got = walls.kirchhoff_d2(nR, zR, nP, zP, xtot, 5.5, 2.4, LAM, phi)
     walls.USE_KERNELS = False
@@ -721,11 +724,8 @@ def test_a_cells_focusing_is_the_brute_force_integral_over_it(P, guess):
 
 def test_the_compiled_cell_sum_equals_the_numpy_reference():
     rng = np.random.default_rng(7)
-    K = 60
-    nR, zR = rng.uniform(-4, 4, K), rng.uniform(-1.5, 3.5, K)
-    nP, zP = rng.uniform(-4, 4, K), rng.uniform(-1.5, 0.5, K)
-    xtot = rng.uniform(20, 300, K)
-    phi = rng.uniform(-2.0, 2.0, K)
+    nR, zR, nP, zP, xtot = _random_sections(rng, 60)
+    phi = rng.uniform(-2.0, 2.0, 60)
     got = walls.arc_cell_d2(nR, zR, nP, zP, xtot, 5.5, 2.2, LAM, phi)
     walls.USE_KERNELS = False
     try:
