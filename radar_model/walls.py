@@ -292,6 +292,19 @@ def _kirchhoff_sum_numpy(lo, hi, w_lo, w_hi, lo_in, hi_in, w_lo_in, w_hi_in, nR,
     return out
 
 
+def _sample_count(lo, hi, nR, zR, nP, zP, xtot, a, k) -> np.ndarray:
+    """(K,) samples over [lo, hi] so that the phase moves at most pi / 2 a step where it
+    moves fastest (the ends, or any of 17 probes between), within [KIRCHHOFF_SAMPLES,
+    KIRCHHOFF_MAX_SAMPLES]."""
+    probe = lo[:, None] + (hi - lo)[:, None] * np.linspace(0, 1, 17)[None, :]
+    hs = 1e-5
+    args = (nR[:, None], zR[:, None], nP[:, None], zP[:, None], xtot[:, None], a)
+    slope = k * np.abs(_section_path(probe + hs, *args)[0]
+                       - _section_path(probe - hs, *args)[0]) / (2 * hs)
+    return np.clip(np.ceil((hi - lo) * slope.max(axis=1) / (0.5 * np.pi)) + 1,
+                   KIRCHHOFF_SAMPLES, KIRCHHOFF_MAX_SAMPLES).astype(np.int64)
+
+
 def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
     """(K,) power of a bounce off the circular cross-section relative to a flat mirror,
     from the Kirchhoff integral over the arc angle phi (module docstring 4): the axial
@@ -349,16 +362,7 @@ def kirchhoff_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi_guess):
         x[i] for x in (nR, zR, nP, zP, xtot, phi, lo, hi, lo_in, hi_in, w_lo, w_hi, w_lo_in,
                        w_hi_in))
     f = lambda ph: _section_path(ph, nR, zR, nP, zP, xtot, a)[0]   # noqa: E731
-    # samples: the phase may move pi / 2 a step where it moves fastest (the ends, or
-    # any of 17 probes between)
-    probe = lo[:, None] + (hi - lo)[:, None] * np.linspace(0, 1, 17)[None, :]
-    hs = 1e-5
-    slope = k * np.abs(_section_path(probe + hs, nR[:, None], zR[:, None], nP[:, None],
-                                     zP[:, None], xtot[:, None], a)[0]
-                       - _section_path(probe - hs, nR[:, None], zR[:, None], nP[:, None],
-                                       zP[:, None], xtot[:, None], a)[0]) / (2 * hs)
-    n = np.clip(np.ceil((hi - lo) * slope.max(axis=1) / (0.5 * np.pi)) + 1,
-                KIRCHHOFF_SAMPLES, KIRCHHOFF_MAX_SAMPLES).astype(np.int64)
+    n = _sample_count(lo, hi, nR, zR, nP, zP, xtot, a, k)
     ph0 = f(phi)
     args = (lo, hi, w_lo, w_hi, lo_in, hi_in, w_lo_in, w_hi_in, nR, zR, nP, zP, xtot)
     if USE_KERNELS:
@@ -488,14 +492,7 @@ def arc_cell_d2(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m, phi, path=None)
     lo, hi, w_lo, w_hi, own = arc_cells(nR, zR, nP, zP, xtot, a, arc_half, wavelength_m,
                                         phi, path)
     phi = np.clip(phi, -np.asarray(arc_half, float), np.asarray(arc_half, float))
-    # samples: the phase may move pi / 2 a step where it moves fastest (17 probes)
-    probe = lo[:, None] + (hi - lo)[:, None] * np.linspace(0, 1, 17)[None, :]
-    hs = 1e-5
-    args5 = (nR[:, None], zR[:, None], nP[:, None], zP[:, None], xtot[:, None], a)
-    slope = k * np.abs(_section_path(probe + hs, *args5)[0]
-                       - _section_path(probe - hs, *args5)[0]) / (2 * hs)
-    n = np.clip(np.ceil((hi - lo) * slope.max(axis=1) / (0.5 * np.pi)) + 1,
-                KIRCHHOFF_SAMPLES, KIRCHHOFF_MAX_SAMPLES).astype(np.int64)
+    n = _sample_count(lo, hi, nR, zR, nP, zP, xtot, a, k)
     ph0 = _section_path(phi, nR, zR, nP, zP, xtot, a)[0]
     args = (lo, hi, w_lo, w_hi, nR, zR, nP, zP, xtot)
     if USE_KERNELS:

@@ -497,6 +497,15 @@ def test_a_bad_wall_reflection_is_one_line_naming_the_field():
     assert RadarSpec().wall_reflection == "physical"        # the default since issue 14
 
 
+def _compiled_and_numpy(monkeypatch, fn, *args):
+    """fn(*args) with the compiled kernels, then with the numpy references."""
+    got = fn(*args)
+    monkeypatch.setattr(walls, "USE_KERNELS", False)
+    ref = fn(*args)
+    monkeypatch.undo()
+    return got, ref
+
+
 def _random_sections(rng, K):
     """K random bounces in a cross-section of radius 5.5 m: radar and scatterer
     coordinates from the circle's centre, 20-300 m apart along the tunnel."""
@@ -504,15 +513,11 @@ def _random_sections(rng, K):
             rng.uniform(-1.5, 0.5, K), rng.uniform(20, 300, K))
 
 
-def test_the_compiled_kirchhoff_sum_equals_the_numpy_reference():
+def test_the_compiled_kirchhoff_sum_equals_the_numpy_reference(monkeypatch):
     nR, zR, nP, zP, xtot = _random_sections(np.random.default_rng(5), 200)
     phi = np.arctan2(0.5 * (nR + nP), 3.0)
-    got = walls.kirchhoff_d2(nR, zR, nP, zP, xtot, 5.5, 2.4, LAM, phi)
-    walls.USE_KERNELS = False
-    try:
-        ref = walls.kirchhoff_d2(nR, zR, nP, zP, xtot, 5.5, 2.4, LAM, phi)
-    finally:
-        walls.USE_KERNELS = True
+    got, ref = _compiled_and_numpy(monkeypatch, walls.kirchhoff_d2, nR, zR, nP, zP, xtot,
+                                   5.5, 2.4, LAM, phi)
     np.testing.assert_allclose(got, ref, rtol=1e-9)          # NaN where both are
     assert np.isfinite(ref).mean() > 0.3 and np.nanmax(ref) > 1.5
 
@@ -722,16 +727,12 @@ def test_a_cells_focusing_is_the_brute_force_integral_over_it(P, guess):
         assert 10 * math.log10(bound / got) > 20
 
 
-def test_the_compiled_cell_sum_equals_the_numpy_reference():
+def test_the_compiled_cell_sum_equals_the_numpy_reference(monkeypatch):
     rng = np.random.default_rng(7)
     nR, zR, nP, zP, xtot = _random_sections(rng, 60)
     phi = rng.uniform(-2.0, 2.0, 60)
-    got = walls.arc_cell_d2(nR, zR, nP, zP, xtot, 5.5, 2.2, LAM, phi)
-    walls.USE_KERNELS = False
-    try:
-        ref = walls.arc_cell_d2(nR, zR, nP, zP, xtot, 5.5, 2.2, LAM, phi)
-    finally:
-        walls.USE_KERNELS = True
+    got, ref = _compiled_and_numpy(monkeypatch, walls.arc_cell_d2, nR, zR, nP, zP, xtot,
+                                   5.5, 2.2, LAM, phi)
     np.testing.assert_allclose(got, ref, rtol=1e-9)
     assert np.isfinite(ref).all() and ref.max() > 1.0
 
