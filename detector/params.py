@@ -412,6 +412,96 @@ class Algorithm:
         return from_table(cls, table, where)
 
 
+#: Plus.geometry: which line a ghost is mirrored across (mmtunnel_plus).
+GEOMETRIES = ("tangent", "segment")
+#: Plus.anchors: Eq. 16's reference positions (mmtunnel_plus).
+ANCHORS = ("tracks", "detections")
+
+
+@dataclass(frozen=True)
+class Plus:
+    """mmtunnel_plus's own parameters (detector.plus, whose docstring has the method):
+    one set for every tunnel and placement; each idea switches off on its own (the
+    README's ablation). Defaults are the method; the ideas measured not to pay are
+    off by default.
+
+    Attributes:
+        geometry: "tangent": mirror a ghost across the centerline's tangent where the
+            bounce happens (Appendix A, Eq. 19-24, per sector); "segment": across the
+            path segment that holds the ghost (Eq. 9), as mmtunnel.
+        explain: a ghost with a candidate within d_clu (Eq. 18) of a direct point of
+            its frame is that vehicle's support and never moves a cluster.
+        conditioning: weigh a corrected ghost in its cluster's centre by 1 / (1 + (S
+            height_sigma_m / meas_noise_m)^2), S the lateral shift per metre of
+            scatterer height of its sector; off: 0 beside direct points, 1 alone.
+        height_sigma_m: spread of the scatterers' heights about H_car, m. Assumed 1 m:
+            the per-face templates' centres run 0.05-1.40 m on cars and up to 4 m on
+            trucks (radar_model.vehicles, README "Vehicle templates").
+        ghost_gate: a ghost-only cluster updates a track only within d_max (Eq. 16's
+            gate) of its prediction and starts one only beyond d_max of every track.
+        split: split a cluster between the confirmed tracks its points lie nearest to.
+        anchors: Eq. 16's references: "tracks", every track's prediction for the
+            frame, or "detections", the previous frame's reported tracks (the paper).
+        ghost_confirm_hits: consecutive matches before a track that never matched a
+            cluster with a direct point is reported (<= Algorithm.confirm_hits: the
+            same rule as every track).
+        motion_check: report such a track only while its velocity runs along the
+            road, within max_heading_deg (degrees) of the centerline.
+        heights_m: more scatterer heights tried for every ghost (Eq. 6-8); only
+            Algorithm.h_car_m gives Eq. 15's path-loss choice.
+        max_sensitivity: sectors whose S (m/m) exceeds this give no path-loss choice;
+            inf: every sector does.
+    """
+
+    geometry: str = "tangent"
+    explain: bool = True
+    conditioning: bool = True
+    height_sigma_m: float = 1.0
+    ghost_gate: bool = True
+    split: bool = True
+    anchors: str = "tracks"
+    ghost_confirm_hits: int = 3
+    motion_check: bool = False
+    max_heading_deg: float = 20.0
+    heights_m: tuple[float, ...] = ()
+    max_sensitivity: float = field(default=math.inf, metadata=INF_ALLOWED)
+
+    def __post_init__(self):
+        for name, allowed in (("geometry", GEOMETRIES), ("anchors", ANCHORS)):
+            v = getattr(self, name)
+            if v not in allowed:
+                raise ValueError(f"Plus.{name} must be one of {', '.join(allowed)}, got "
+                                 f"{v!r}{nearest_name(str(v), allowed)}")
+        if not (isinstance(self.height_sigma_m, (int, float)) and math.isfinite(
+                self.height_sigma_m) and self.height_sigma_m >= 0):
+            raise ValueError(f"Plus.height_sigma_m must be a finite number >= 0 m, got "
+                             f"{self.height_sigma_m!r}")
+        h = tuple(float(v) for v in self.heights_m)
+        if not all(math.isfinite(v) and v >= 0 for v in h):
+            raise ValueError(f"Plus.heights_m must be finite heights >= 0 m, got {self.heights_m!r}")
+        object.__setattr__(self, "heights_m", h)
+        if not (isinstance(self.ghost_confirm_hits, int) and not isinstance(
+                self.ghost_confirm_hits, bool) and self.ghost_confirm_hits >= 1):
+            raise ValueError(f"Plus.ghost_confirm_hits must be an integer >= 1, got "
+                             f"{self.ghost_confirm_hits!r}")
+        if not (isinstance(self.max_heading_deg, (int, float)) and 0 < self.max_heading_deg <= 90):
+            raise ValueError(f"Plus.max_heading_deg must be in (0, 90] deg, got "
+                             f"{self.max_heading_deg!r}")
+        if not (isinstance(self.max_sensitivity, (int, float)) and self.max_sensitivity > 0
+                and not math.isnan(self.max_sensitivity)):
+            raise ValueError(f"Plus.max_sensitivity must be a number > 0 (m/m) or inf, got "
+                             f"{self.max_sensitivity!r}")
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["heights_m"] = list(d["heights_m"])
+        return d
+
+    @classmethod
+    def from_dict(cls, table: dict, where: str = "plus") -> "Plus":
+        return from_table(cls, table, where)
+
+
 def sector_angle_limit(radius_m: float, error_m: float) -> float:
     """Largest theta (rad) with E_c = 2R(sin(theta/2) + sin^2(theta/2)) <= error (Eq. 4)."""
     c = error_m / (2 * radius_m)
@@ -430,6 +520,7 @@ class DetectorParams:
     tunnel: DetectorTunnel = field(default_factory=DetectorTunnel)
     radar: DetectorRadar = field(default_factory=DetectorRadar)
     algorithm: Algorithm = field(default_factory=Algorithm)
+    plus: Plus = field(default_factory=Plus)
 
     def __post_init__(self):
         # the sector count Eq. 4 derives from the budget and this tunnel's radius
@@ -470,18 +561,19 @@ class DetectorParams:
 
     def to_dict(self) -> dict:
         return {"tunnel": self.tunnel.to_dict(), "radar": self.radar.to_dict(),
-                "algorithm": self.algorithm.to_dict()}
+                "algorithm": self.algorithm.to_dict(), "plus": self.plus.to_dict()}
 
     @classmethod
     def from_dict(cls, table: dict) -> "DetectorParams":
-        tables = ("tunnel", "radar", "algorithm")
+        tables = ("tunnel", "radar", "algorithm", "plus")
         for key in table:
             if key not in tables:
                 raise ValueError(f"unknown table [{key}]{nearest_name(key, tables)}; "
                                  f"allowed: {', '.join(tables)}")
         return cls(DetectorTunnel.from_dict(table.get("tunnel", {})),
                    DetectorRadar.from_dict(table.get("radar", {})),
-                   Algorithm.from_dict(table.get("algorithm", {})))
+                   Algorithm.from_dict(table.get("algorithm", {})),
+                   Plus.from_dict(table.get("plus", {})))
 
     def to_toml(self) -> str:
         return tomli_w.dumps(self.to_dict())

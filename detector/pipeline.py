@@ -28,8 +28,11 @@ from .model import TunnelModel, build_model
 from .params import NAME_HINT_CUTOFF, DetectorParams, nearest_name
 from .tracking import TRACK_DTYPE, Tracker, tracks_of
 
-METHODS = ("raw", "ghost_removal", "least_distance", "least_path_loss", "curve_model",
-           "mmtunnel")
+#: the paper's method and its five baselines (detector.Detector)
+PAPER_METHODS = ("raw", "ghost_removal", "least_distance", "least_path_loss", "curve_model",
+                 "mmtunnel")
+#: every method :func:`make` builds: the paper's and mmtunnel_plus (detector.plus)
+METHODS = PAPER_METHODS + ("mmtunnel_plus",)
 
 
 @dataclass(frozen=True)
@@ -74,7 +77,7 @@ class Detector:
     """One method of the pipeline; stateful (tracker, previous detections)."""
 
     def __init__(self, method: str, params: DetectorParams, model: TunnelModel | None = None):
-        if method not in METHODS:
+        if method not in PAPER_METHODS:
             raise ValueError(f"unknown detector method {method!r}"
                              f"{nearest_name(method, METHODS, NAME_HINT_CUTOFF)}; allowed: "
                              f"{', '.join(METHODS)}")
@@ -308,9 +311,15 @@ class Detector:
         return gi[ig[own]], tx[own], ty[own], lp[own]
 
 
-def make(method: str, params: DetectorParams | None = None) -> Detector:
-    """The detector of ``method`` (one of :data:`METHODS`) with ``params``."""
-    return Detector(method, params if params is not None else DetectorParams())
+def make(method: str, params: DetectorParams | None = None):
+    """The detector of ``method`` (one of :data:`METHODS`) with ``params``: a
+    :class:`Detector`, or for mmtunnel_plus a :class:`detector.plus.PlusDetector`."""
+    params = params if params is not None else DetectorParams()
+    if method == "mmtunnel_plus":
+        from .plus import PlusDetector
+        return PlusDetector(params)
+    return Detector(method, params)
 
 
-__all__ = ["Detector", "FrameResult", "FramesResult", "METHODS", "TRACK_DTYPE", "make"]
+__all__ = ["Detector", "FrameResult", "FramesResult", "METHODS", "PAPER_METHODS", "TRACK_DTYPE",
+           "make"]

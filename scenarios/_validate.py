@@ -85,11 +85,14 @@ def with_measurement(scn: Scenario, measurement: str) -> Scenario:
 
 
 def run_all(out: Path, modes=MODES, only: str | None = None,
-            duration_s: float | None = None, folder: Path = HERE) -> list[Path]:
+            duration_s: float | None = None, folder: Path = HERE, seed_offset: int = 0,
+            methods=None) -> list[Path]:
     """Run every library scenario (matching ``only``) in every mode of ``modes`` into
     out/<mode>/<scenario>/; a folder with a summary.json is kept (after checking that
     it was measured in that mode). ``duration_s`` shortens every scenario (smoke
-    tests). Returns the run directories."""
+    tests). ``seed_offset`` is added to every scenario's traffic and radar seeds (held-out
+    runs: the same scenarios, other traffic and noise); ``methods`` replaces the
+    scenarios' detector methods. Returns the run directories."""
     dirs = []
     for mode in modes:
         for path in library(only, folder):
@@ -105,6 +108,11 @@ def run_all(out: Path, modes=MODES, only: str | None = None,
             scn = with_measurement(load(path), mode)
             if duration_s is not None:
                 scn = dataclasses.replace(scn, duration_s=float(duration_s))
+            if seed_offset:
+                scn = dataclasses.replace(scn, seed=scn.seed + seed_offset,
+                                          radar_seed=scn.radar_seed + seed_offset)
+            if methods:
+                scn = dataclasses.replace(scn, methods=tuple(methods))
             t0 = time.perf_counter()
             run(scn, d)
             print(f"{mode}/{scn.name}: {scn.frames} frames in {time.perf_counter() - t0:.0f} s",
@@ -435,13 +443,18 @@ def main(argv=None) -> int:
     ap.add_argument("--only", metavar="PATTERN", help="scenario names matching a shell pattern")
     ap.add_argument("--duration-s", type=float, metavar="S",
                     help="shorten every scenario to S seconds (smoke tests)")
+    ap.add_argument("--seed-offset", type=int, default=0, metavar="N",
+                    help="add N to every scenario's seeds (held-out traffic and noise)")
+    ap.add_argument("--methods", help="comma-separated detector methods instead of the "
+                                      "scenarios' (rescore others with _rescore.py)")
     args = ap.parse_args(argv)
     modes = MODES if args.measurement == "both" else (args.measurement,)
     if not library(args.only):
         ap.error(f"--only {args.only!r} matches no library scenario")
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.table:
-        run_all(args.out, modes, args.only, args.duration_s)
+        run_all(args.out, modes, args.only, args.duration_s, seed_offset=args.seed_offset,
+                methods=args.methods.split(",") if args.methods else None)
     tables(args.out, modes, args.only)
     return 0
 
