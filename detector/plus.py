@@ -77,9 +77,11 @@ def height_sensitivity(model, sector) -> np.ndarray:
     beta = math.pi - alpha - gamma
     c2b = np.cos(2 * beta)
     with np.errstate(divide="ignore", invalid="ignore"):
-        d = (-math.sin(gamma) / (np.sin(alpha) * np.sin(beta)) + 1 / np.tan(alpha)) \
-            * (1 - c2b) / c2b
-    return np.abs(d)
+        d = np.abs((-math.sin(gamma) / (np.sin(alpha) * np.sin(beta)) + 1 / np.tan(alpha))
+                   * (1 - c2b) / c2b)
+    # where Eq. 6-10 have no value (a chord through the crown: 0 / 0) no candidate
+    # exists either (detector.correction.candidates drops it)
+    return np.where(np.isfinite(d), d, np.inf)
 
 
 def track_split(labels, px, py, predictions, d_max: float) -> np.ndarray:
@@ -224,8 +226,9 @@ class PlusDetector:
         return FrameResult(res.is_ghost, res.corrected, res.tracks, int(res.dropped[0]))
 
     def process_frames(self, points, bounds, times):
-        """Consecutive frames, as detector.Detector.process_frames: labels, candidates
-        and their road frame for all frames at once, the rest frame by frame."""
+        """Consecutive frames, as detector.Detector.process_frames (the same numbers as
+        frame by frame): labels and features for all frames at once, the rest frame by
+        frame."""
         from .pipeline import FramesResult
 
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
@@ -238,7 +241,7 @@ class PlusDetector:
             if last is not None and t < last:
                 raise ValueError(f"frame time went backwards: t={t} after t={last}")
             last = t
-        a, p = self.params.algorithm, self.params.plus
+        a = self.params.algorithm
         n = len(pts)
         finite = np.isfinite(pts).all(axis=1)
         idx = np.flatnonzero(finite)
@@ -252,30 +255,21 @@ class PlusDetector:
         corrected = np.full((n, 2), np.nan)
         corrected[idx[~ghost]] = np.column_stack([x[~ghost], y[~ghost]])
         feat = scaled_features(lat, s, v, a.weights)               # Eq. 18
-        # Eq. 5-15 for every ghost of every frame: candidates (ghost, sector, height)
         g = np.flatnonzero(ghost & in_model)
-        ig, sec, tx, ty, lp, nominal = self._candidates(x[g], y[g], seg[g], lat[g])
-        _, cs, cn = self.model.locate(tx, ty)
-        cfeat = scaled_features(cn, cs, v[g[ig]], a.weights)
-        usable = nominal & (self._sens[sec] <= p.max_sensitivity)
-        # Eq. 15: the path-loss choice per ghost (nominal H_car, usable sectors)
-        pl = np.full(len(g), -1)
-        if usable.any():
-            u = np.flatnonzero(usable)
-            b = u[_first_per_ghost(lp[u], ig[u])]
-            pl[ig[b]] = b
         gb = np.searchsorted(g, fb)              # frame f's ghosts: g[gb[f]:gb[f+1]]
-        cb = np.searchsorted(ig, gb)             # their candidates: [cb[f]:cb[f+1]]
         tracks = []
         for f in range(len(times)):
             t = times[f]
             k = np.arange(fb[f], fb[f + 1])
             kd = k[~ghost[k]]
-            gg, pos, w = self._ghosts_of_frame(t, kd, feat, g, ig, sec, tx, ty, cfeat, pl,
-                                               gb[f], gb[f + 1], cb[f], cb[f + 1])
+            gf = g[gb[f]:gb[f + 1]]
+            # Eq. 5-15 for the frame's ghosts (frame by frame: Appendix A's Newton stops
+            # on the whole array, so a batch would change the last bits)
+            gg, pos, w = self._ghosts_of_frame(t, kd, feat, x[gf], y[gf], seg[gf], lat[gf],
+                                               v[gf])
             if len(gg):
-                corrected[idx[g[gg]]] = pos
-            cd, co = self._clusters(t, kd, x, y, feat, gg, pos, w, v[g[gg]])
+                corrected[idx[gf[gg]]] = pos
+            cd, co = self._clusters(t, kd, x, y, feat, pos, w, v[gf[gg]])
             step = self.tracker.advance_two(cd, co, t)
             self._previous = step[1][:, :2]
             tracks.append(step)
@@ -286,49 +280,53 @@ class PlusDetector:
             np.zeros(0, TRACK_DTYPE)
         return FramesResult(is_ghost, corrected, all_tracks, counts, dropped)
 
-    def _ghosts_of_frame(self, t, kd, feat, g, ig, sec, tx, ty, cfeat, pl, g0, g1, c0, c1):
-        """The frame's ghosts that are used (indices into g), where (m, 2) and their
-        weights in a cluster with direct points."""
+    def _ghosts_of_frame(self, t, kd, feat, gx, gy, seg, lat, gv):
+        """The frame's ghosts (gx, gy, their segment, lateral offset and v_d) that are
+        used: their indices, positions (m, 2) and weights in a cluster's centre."""
         a, p = self.params.algorithm, self.params.plus
         none = np.zeros(0, int), np.zeros((0, 2)), np.zeros(0)
-        if c1 <= c0:
+        gi, sec, tx, ty, lp, nominal = self._candidates(gx, gy, seg, lat)
+        if len(gi) == 0:
             return none
-        ci = np.arange(c0, c1)
-        gi = ig[ci] - g0                          # the frame's ghost of each candidate
-        use = np.zeros(g1 - g0, bool)
+        use = np.zeros(len(gx), bool)
         use[gi] = True
         if p.explain and len(kd):
             # a candidate that would join a direct point's cluster (Eq. 18's d <= d_clu)
-            d2 = ((cfeat[ci, None, :] - feat[None, kd, :]) ** 2).sum(axis=2)
+            _, cs, cn = self.model.locate(tx, ty)
+            cfeat = scaled_features(cn, cs, gv[gi], a.weights)
+            d2 = ((cfeat[:, None, :] - feat[None, kd, :]) ** 2).sum(axis=2)
             use[gi[d2.min(axis=1) <= a.d_clu * a.d_clu]] = False
-        # Eq. 15's choice, or Eq. 17: its mean with Eq. 16's candidate nearest an anchor
-        # (within d_max) when there is one
-        chosen = pl[g0:g1]
+        # Eq. 15: the path-loss choice (nominal H_car, sectors within max_sensitivity)
+        chosen = np.full(len(gx), -1)
+        u = np.flatnonzero(nominal & (self._sens[sec] <= p.max_sensitivity))
+        if len(u):
+            b = u[_first_per_ghost(lp[u], gi[u])]
+            chosen[gi[b]] = b
         px = np.where(chosen >= 0, tx[np.maximum(chosen, 0)], np.nan)
         py = np.where(chosen >= 0, ty[np.maximum(chosen, 0)], np.nan)
+        # Eq. 17: its mean with Eq. 16's candidate nearest an anchor, within d_max
         anchors = self._anchors(t)
         if len(anchors):
-            dd = np.hypot(tx[ci, None] - anchors[None, :, 0],
-                          ty[ci, None] - anchors[None, :, 1]).min(axis=1)
+            dd = np.hypot(tx[:, None] - anchors[None, :, 0],
+                          ty[:, None] - anchors[None, :, 1]).min(axis=1)
             best = _first_per_ghost(dd, gi)
             near = best[dd[best] < a.d_max_m]
             has = np.isfinite(px[gi[near]])
-            gn, cn = gi[near][has], ci[near][has]
-            px[gn] = 0.5 * (px[gn] + tx[cn])
-            py[gn] = 0.5 * (py[gn] + ty[cn])
+            gn, cn_ = gi[near][has], near[has]
+            px[gn] = 0.5 * (px[gn] + tx[cn_])
+            py[gn] = 0.5 * (py[gn] + ty[cn_])
         use &= np.isfinite(px)
         loc = np.flatnonzero(use)
-        return (g0 + loc, np.column_stack([px[loc], py[loc]]),
-                self._weight[sec[np.maximum(chosen[loc], 0)]])
+        return loc, np.column_stack([px[loc], py[loc]]), self._weight[sec[chosen[loc]]]
 
-    def _clusters(self, t, kd, x, y, feat, gg, pos, w, v_g):
+    def _clusters(self, t, kd, x, y, feat, pos, w, v_g):
         """Section 2.5 on the frame's direct points and used ghosts: (direct clusters'
         centres, ghost-only clusters' centres)."""
         a, p = self.params.algorithm, self.params.plus
         nd = len(kd)
-        if nd + len(gg) == 0:
+        if nd + len(pos) == 0:
             return np.zeros((0, 2)), np.zeros((0, 2))
-        if len(gg):
+        if len(pos):
             _, us, un = self.model.locate(pos[:, 0], pos[:, 1])
             fe = np.concatenate([feat[kd], scaled_features(un, us, v_g, a.weights)])
         else:

@@ -87,7 +87,7 @@ def rescore(run_dir: Path, methods, plus: dict | None = None, algo_set: dict | N
     name = run_dir.name
     scn = load(HERE / f"{name}.toml")
     algo = dataclasses.replace(scn.algorithm, **(algo_set or {}))
-    params = detector_params(scn.tunnel, scn.published_pose, algo, scn.calibration)
+    params = detector_params(scn.tunnel, scn.published_pose, algo, scn.calibration, scn.plus)
     if plus:
         params = dataclasses.replace(params, plus=dataclasses.replace(params.plus, **plus))
     region = Region.of_scenario(scn)

@@ -80,7 +80,8 @@ def test_detect_tables_are_the_recorded_ones(tmp_path, monkeypatch, tunnel, bloc
     if block is not None:
         monkeypatch.setattr(detect_mod, "BLOCK_FRAMES", block)
     sparse_log().to_parquet(tmp_path / "log.parquet")
-    detect_log(tmp_path / "log.parquet", params_of(tunnel), list(detector.METHODS), tmp_path / "o")
+    detect_log(tmp_path / "log.parquet", params_of(tunnel), list(detector.PAPER_METHODS),
+               tmp_path / "o")
     got = tuple(table_digest(pd.read_parquet(tmp_path / "o" / f"{n}.parquet"))
                 for n in ("corrections", "detections"))
     assert got == RECORDED[tunnel]
@@ -140,7 +141,7 @@ def test_process_frames_is_process_frame_by_frame(tunnel, variant):
     bounds = np.r_[0, np.flatnonzero(np.diff(frames)) + 1, len(frames)]
     times = log["t"].to_numpy()[bounds[:-1]]
     params = params_of(tunnel, **VARIANTS[variant])
-    for method in detector.METHODS:
+    for method in detector.PAPER_METHODS:
         ref, new = detector.make(method, params), detector.make(method, params)
         want = [reference_process(ref, xyz[a:b], float(t))
                 for a, b, t in zip(bounds[:-1], bounds[1:], times)]

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from detector import Algorithm, DetectorParams, DetectorRadar, DetectorTunnel
+from detector import Algorithm, DetectorParams, DetectorRadar, DetectorTunnel, Plus
 from radar_model import RadarPose
 from sumo_networks import TunnelSpec
 
@@ -18,7 +18,7 @@ def detector_tunnel(spec: TunnelSpec) -> DetectorTunnel:
 
 
 def detector_params(spec: TunnelSpec, pose: RadarPose, algorithm: Algorithm | None = None,
-                    calibration: dict | None = None) -> DetectorParams:
+                    calibration: dict | None = None, plus: Plus | None = None) -> DetectorParams:
     """DetectorParams for a radar at ``pose`` in ``spec``.
 
     ``calibration`` perturbs the detector's belief (the paper's main practical
@@ -36,4 +36,4 @@ def detector_params(spec: TunnelSpec, pose: RadarPose, algorithm: Algorithm | No
                                 for k in ("radius_m", "center_height_m") if k in cal})
     radar = replace(radar, **{k: getattr(radar, k) + cal[k] for k in ("x", "y", "z", "yaw")
                               if k in cal})
-    return DetectorParams(tunnel, radar, algorithm or Algorithm())
+    return DetectorParams(tunnel, radar, algorithm or Algorithm(), plus or Plus())

@@ -136,7 +136,8 @@ def simulate(scn: Scenario, quiet: bool = True, on_chunk=None, chunk_frames: int
     radar = Radar(scn.tunnel, scn.radar_spec, scn.radar_pose, seed=scn.radar_seed,
                   published_pose=scn.published_pose)
     # the detector believes the pose the radar publishes through (plus its own errors)
-    params = detector_params(scn.tunnel, scn.published_pose, scn.algorithm, scn.calibration)
+    params = detector_params(scn.tunnel, scn.published_pose, scn.algorithm, scn.calibration,
+                             scn.plus)
     methods = {m: Oracle(m, params) if m in ORACLES else detector.make(m, params)
                for m in scn.methods}
     # the oracles read the truth of each point (twin.oracle); the rest never see it

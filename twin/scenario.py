@@ -31,6 +31,8 @@
     plugins = ["my_package.my_module:MyDetector"]
     [detector.algorithm]      # overrides of detector.Algorithm
     d_max_m = 4.0
+    [detector.plus]           # overrides of detector.Plus (mmtunnel_plus only)
+    split = true
     [detector.calibration]    # the detector's belief minus the truth
     radius_m = 0.1
 
@@ -52,7 +54,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import detector
-from detector import Algorithm
+from detector import Algorithm, Plus
 from radar_model import RadarPose, RadarSpec, placement_pose
 from radar_model.vehicles import BUILTIN_SETS
 from radar_model.constants import FACET_MAX_ERROR_M
@@ -71,7 +73,7 @@ RADAR_KEYS = ("placement", "height_m", "ideal", "x", "y", "z", "yaw", "wall_offs
               "calibration")
 CALIBRATION_KEYS = ("x", "y", "yaw")
 TRAFFIC_KEYS = ("vehicle", "flow", "event", "lane_change_duration_s")
-DETECTOR_KEYS = ("methods", "plugins", "algorithm", "calibration")
+DETECTOR_KEYS = ("methods", "plugins", "algorithm", "plus", "calibration")
 EVENT_KINDS = {"speed_limit": SpeedLimit, "lane_closure": LaneClosure,
                "stop_and_go": StopAndGo, "incident": Incident}
 METRICS = ("f1", "precision", "recall", "occluded_recall", "occluded_recall_reachable",
@@ -129,6 +131,7 @@ class Scenario:
     methods: tuple[str, ...]
     plugins: tuple[str, ...] = ()
     algorithm: Algorithm = field(default_factory=Algorithm)
+    plus: Plus = field(default_factory=Plus)
     calibration: dict = field(default_factory=dict)
     expect: dict = field(default_factory=dict)
     radar_seed: int = 0
@@ -260,7 +263,7 @@ def _build(data: dict, source: str) -> Scenario:
                     duration_s=float(duration), tunnel=tunnel, radar_spec=radar.spec,
                     radar_pose=radar.pose, published_pose=radar.published,
                     placement=radar.placement, demand=demand, methods=det.methods,
-                    plugins=det.plugins, algorithm=det.algorithm,
+                    plugins=det.plugins, algorithm=det.algorithm, plus=det.plus,
                     calibration=det.calibration, expect=expect,
                     radar_seed=int(radar.seed if radar.seed is not None else seed),
                     source=source)
@@ -419,10 +422,12 @@ class _Detector(NamedTuple):
     plugins: tuple[str, ...]
     algorithm: Algorithm
     calibration: dict
+    plus: Plus
 
 
 def _detector(dtab: dict, source: str) -> _Detector:
-    """[detector]: methods, plugins (loaded to check them), algorithm, calibration."""
+    """[detector]: methods, plugins (loaded to check them), algorithm, plus
+    (mmtunnel_plus's parameters, detector.params.Plus), calibration."""
     _unknown(dtab, DETECTOR_KEYS, "detector", source)
     from .oracle import ORACLES
 
@@ -439,7 +444,8 @@ def _detector(dtab: dict, source: str) -> _Detector:
     algorithm = Algorithm.from_dict(dtab.get("algorithm", {}), where="detector.algorithm")
     calibration = _calibration(dtab.get("calibration", {}), DETECTOR_CALIBRATION_KEYS,
                                "detector.calibration", source)
-    return _Detector(methods, plugins, algorithm, calibration)
+    plus = Plus.from_dict(dtab.get("plus", {}), where="detector.plus")
+    return _Detector(methods, plugins, algorithm, calibration, plus)
 
 
 def _calibration(table, allowed, where: str, source: str) -> dict:
@@ -469,7 +475,7 @@ def _belief(tunnel: TunnelSpec, published: RadarPose, det: _Detector, source: st
                             f"H_center {height:g} m; allowed: 0 <= H_center < its radius "
                             f"{radius:g} m")
     try:
-        detector_params(tunnel, published, det.algorithm, cal)
+        detector_params(tunnel, published, det.algorithm, cal, det.plus)
     except ValueError as exc:
         raise ScenarioError(f"{source}: [detector] {exc}") from None
 
