@@ -1,7 +1,8 @@
 """Detector speed per method on realistic frames: 12 vehicles (cars and trucks) moving
 through the straight tunnel, seen by the radar model (about 150 points a frame, a
-third of them ghosts). One JSON object per method, then the mmtunnel / curve_model
-speed ratio. Single process, one core."""
+third of them ghosts). One JSON object per method, then the speed ratios measured in
+this run: mmtunnel / curve_model, and mmtunnel_plus / mmtunnel (issue 15 asks for at
+least 0.5). Single process, one core."""
 
 from __future__ import annotations
 
@@ -70,6 +71,8 @@ if __name__ == "__main__":
         r["mean_points_per_frame"] = round(float(n_pts), 1)
         results[m] = r
         print(json.dumps(r), flush=True)
+    fps = {m: r["frames_per_s"] for m, r in results.items()}
     print(json.dumps({"benchmark": "detector_ratio",
-                      "mmtunnel_over_curve_model": round(results["mmtunnel"]["frames_per_s"]
-                                                         / results["curve_model"]["frames_per_s"], 2)}))
+                      "mmtunnel_over_curve_model": round(fps["mmtunnel"] / fps["curve_model"], 2),
+                      "mmtunnel_plus_over_mmtunnel": round(fps["mmtunnel_plus"] / fps["mmtunnel"],
+                                                           2)}))

@@ -156,9 +156,9 @@ def test_end_to_end_summary_agrees_with_the_parquet_files(e2e_run):
     s, truth, points, corr, dets = load_run(out)
     assert s == json.loads(json.dumps(summary))
     assert set(s["methods"]) == {"raw", "ghost_removal", "least_distance", "least_path_loss",
-                                 "curve_model", "mmtunnel", "GhostRemovalPlugin"}
+                                 "curve_model", "mmtunnel", "mmtunnel_plus", "GhostRemovalPlugin"}
     assert s["frames"] == 120 and truth["frame"].nunique() == 120
-    assert len(points) == s["points"] and len(corr) == 7 * len(points)
+    assert len(points) == s["points"] and len(corr) == 8 * len(points)
     # independent recomputation of TP/FP/FN from the files
     for m, v in s["methods"].items():
         d = dets[(dets["method"] == m) & dets["in_region"]]
