@@ -11,7 +11,8 @@ from pathlib import Path
 import tomli_w
 
 HERE = Path(__file__).parent
-ALL = ["raw", "ghost_removal", "least_distance", "least_path_loss", "curve_model", "mmtunnel"]
+ALL = ["raw", "ghost_removal", "least_distance", "least_path_loss", "curve_model", "mmtunnel",
+       "mmtunnel_plus"]
 
 
 def veh(vclass, lane=0, speed=13.9, **kw):

@@ -123,22 +123,34 @@ PORTAL = {"name": "portal", "seed": 3, "duration_s": 24.0,
               {"vclass": "car", "lane": 0, "speed_mps": 16.0, "depart_station_m": 120.0},
               {"vclass": "box_truck", "lane": 1, "speed_mps": 14.0, "depart_station_m": 90.0}],
               "flow": [{"vclass": "car", "per_hour": 600.0}]},
-          "detector": {"methods": ["raw", "mmtunnel"]}}
+          "detector": {"methods": ["raw", "mmtunnel", "mmtunnel_plus"],
+                       "plus": {"geometry": "segment"}}}
 
 
 def test_detect_and_run_give_the_same_in_region(tmp_path):
     """A run's points fed to detect with the run's own DetectorParams: the same tracks
-    get the same station, ds and in_region, on a curved tunnel and past a portal."""
+    get the same station, ds and in_region, on a curved tunnel and past a portal; the
+    scenario's [detector.plus] reaches the run's mmtunnel_plus."""
     import detector
 
     scn = from_dict(PORTAL)
     run(scn, tmp_path / "run")
     _, _, _, _, ran = load_run(tmp_path / "run")
-    params = detector_params(scn.tunnel, scn.published_pose, scn.algorithm, scn.calibration)
-    detect_log(tmp_path / "run" / "points.parquet", params, ["raw", "mmtunnel"], tmp_path / "det")
+    assert scn.plus.geometry == "segment"
+    params = detector_params(scn.tunnel, scn.published_pose, scn.algorithm, scn.calibration,
+                             scn.plus)
+    methods = ["raw", "mmtunnel", "mmtunnel_plus"]
+    detect_log(tmp_path / "run" / "points.parquet", params, methods, tmp_path / "det")
     got = pd.read_parquet(tmp_path / "det" / "detections.parquet")
     same = ["method", "frame", "t", "track_id", "x", "y", "vx", "vy"]
     pd.testing.assert_frame_equal(got[same], ran[same])            # the same tracks
+    # the override mattered: mmtunnel_plus with its default geometry tracks otherwise
+    detect_log(tmp_path / "run" / "points.parquet",
+               detector_params(scn.tunnel, scn.published_pose, scn.algorithm, scn.calibration),
+               ["mmtunnel_plus"], tmp_path / "det2")
+    other = pd.read_parquet(tmp_path / "det2" / "detections.parquet")
+    mine = ran[ran["method"] == "mmtunnel_plus"].reset_index(drop=True)
+    assert len(mine) and not (len(other) == len(mine) and np.allclose(other["x"], mine["x"]))
     assert (got["in_region"] == ran["in_region"]).all()
     np.testing.assert_allclose(got["s"], ran["s"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(got["ds"], ran["ds"], rtol=0, atol=1e-9)
