@@ -412,6 +412,9 @@ class Algorithm:
         return from_table(cls, table, where)
 
 
+#: Plus.height_sigma_m's largest value, m: twice the widest detector radius, above any
+#: tunnel's crown (beyond it the weights underflow to 0 and ghost-only clusters vanish).
+MAX_HEIGHT_SIGMA_M = 30.0
 #: Plus.geometry: which line a ghost is mirrored across (mmtunnel_plus).
 GEOMETRIES = ("tangent", "segment")
 #: Plus.anchors: Eq. 16's reference positions (mmtunnel_plus).
@@ -445,8 +448,9 @@ class Plus:
         ghost_confirm_hits: consecutive matches before a track that never matched a
             cluster with a direct point is reported (<= Algorithm.confirm_hits: the
             same rule as every track).
-        motion_check: report such a track only while its velocity runs along the
-            road, within max_heading_deg (degrees) of the centerline.
+        motion_check: confirm such a track only in a frame where its velocity runs
+            along the road, within max_heading_deg (degrees) of the centerline (once
+            confirmed it stays so).
         heights_m: more scatterer heights tried for every ghost (Eq. 6-8); only
             Algorithm.h_car_m gives Eq. 15's path-loss choice.
         max_sensitivity: sectors whose S (m/m) exceeds this give no path-loss choice;
@@ -472,25 +476,31 @@ class Plus:
             if v not in allowed:
                 raise ValueError(f"Plus.{name} must be one of {', '.join(allowed)}, got "
                                  f"{v!r}{nearest_name(str(v), allowed)}")
-        if not (isinstance(self.height_sigma_m, (int, float)) and math.isfinite(
-                self.height_sigma_m) and self.height_sigma_m >= 0):
-            raise ValueError(f"Plus.height_sigma_m must be a finite number >= 0 m, got "
-                             f"{self.height_sigma_m!r}")
-        h = tuple(float(v) for v in self.heights_m)
-        if not all(math.isfinite(v) and v >= 0 for v in h):
-            raise ValueError(f"Plus.heights_m must be finite heights >= 0 m, got {self.heights_m!r}")
-        object.__setattr__(self, "heights_m", h)
-        if not (isinstance(self.ghost_confirm_hits, int) and not isinstance(
-                self.ghost_confirm_hits, bool) and self.ghost_confirm_hits >= 1):
+        for name in ("explain", "conditioning", "ghost_gate", "split", "motion_check"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"Plus.{name} must be true or false, got "
+                                 f"{_quoted(getattr(self, name))}")
+        if not (_is_number(self.height_sigma_m) and 0 <= self.height_sigma_m
+                <= MAX_HEIGHT_SIGMA_M):
+            raise ValueError(f"Plus.height_sigma_m must be a number in [0, "
+                             f"{MAX_HEIGHT_SIGMA_M:g}] m, got {_quoted(self.height_sigma_m)}")
+        h = self.heights_m
+        if not (isinstance(h, (list, tuple)) and all(_is_number(v) and math.isfinite(v)
+                                                     and v >= 0 for v in h)):
+            raise ValueError(f"Plus.heights_m must be a list of finite heights >= 0 m, got "
+                             f"{_quoted(h)}")
+        if len(set(float(v) for v in h)) != len(h):
+            raise ValueError(f"Plus.heights_m must not repeat a height, got {_quoted(h)}")
+        object.__setattr__(self, "heights_m", tuple(float(v) for v in h))
+        if not (_is_integer(self.ghost_confirm_hits) and self.ghost_confirm_hits >= 1):
             raise ValueError(f"Plus.ghost_confirm_hits must be an integer >= 1, got "
-                             f"{self.ghost_confirm_hits!r}")
-        if not (isinstance(self.max_heading_deg, (int, float)) and 0 < self.max_heading_deg <= 90):
+                             f"{_quoted(self.ghost_confirm_hits)}")
+        if not (_is_number(self.max_heading_deg) and 0 < self.max_heading_deg <= 90):
             raise ValueError(f"Plus.max_heading_deg must be in (0, 90] deg, got "
-                             f"{self.max_heading_deg!r}")
-        if not (isinstance(self.max_sensitivity, (int, float)) and self.max_sensitivity > 0
-                and not math.isnan(self.max_sensitivity)):
+                             f"{_quoted(self.max_heading_deg)}")
+        if not (_is_number(self.max_sensitivity) and self.max_sensitivity > 0):
             raise ValueError(f"Plus.max_sensitivity must be a number > 0 (m/m) or inf, got "
-                             f"{self.max_sensitivity!r}")
+                             f"{_quoted(self.max_sensitivity)}")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -523,6 +533,7 @@ class DetectorParams:
     plus: Plus = field(default_factory=Plus)
 
     def __post_init__(self):
+        self._check_plus_heights()
         # the sector count Eq. 4 derives from the budget and this tunnel's radius
         # (sector_angle_limit, as build_model does; it needs range_res_m / (2 R) <= 2)
         n = self.algorithm.n_sectors
@@ -544,6 +555,13 @@ class DetectorParams:
                              f"path segments = {n * m} cells; allowed: at most "
                              f"{MAX_MODEL_CELLS} (README \"Bounds\"): a coarser range_res_m "
                              f"or n_sectors, a longer l_max_m or a larger path_angle_deg")
+
+    def _check_plus_heights(self) -> None:
+        top = self.tunnel.center_height_m + self.tunnel.radius_m
+        for h in self.plus.heights_m:
+            if h > top:
+                raise ValueError(f"Plus.heights_m: {h:g} m is above the tunnel's crown "
+                                 f"({top:g} m = center_height_m + radius_m)")
 
     def segments_bound(self) -> int:
         """Most path segments Eq. 3 cuts over the model's x_range: each ends where its

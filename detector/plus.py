@@ -35,9 +35,9 @@ and can be switched off on its own (the README's ablation):
    this frame (tentative ones too: an occluded vehicle's track is young), not the
    previous frame's reported detections.
 7. Measured and left off by default (README): ``ghost_confirm_hits`` (a track that
-   never had a direct cluster needs more hits), ``motion_check`` (and along the
-   road), ``heights_m`` (several H_car hypotheses), ``max_sensitivity`` (drop
-   ill-conditioned candidates).
+   never had a direct cluster needs more hits), ``motion_check`` (and is confirmed
+   only when it moves along the road), ``heights_m`` (several H_car hypotheses),
+   ``max_sensitivity`` (no path-loss choice through ill-conditioned sectors).
 
 The association is one global nearest-neighbour assignment over all clusters
 (direct ones first was measured worse: it lets a direct cluster take a track an
@@ -113,8 +113,9 @@ class PlusTracker(Tracker):
     ghost-only clusters, associated in one assignment. ``ghost_gate`` (m, or None):
     a ghost-only cluster pairs with a track only within it, and starts a track only
     farther than it from every track. A track that never matched a direct cluster is
-    reported after ``ghost_confirm`` hits and, if ``motion_ok(states)`` is given,
-    while it is true."""
+    confirmed after ``ghost_confirm`` hits and, if ``motion_ok(states)`` is given, only
+    in a frame where that is true (once confirmed it stays so; a still track is never
+    confirmed by it: a traffic radar's static-target filter leaves none)."""
 
     def __init__(self, *args, ghost_confirm: int = 3, ghost_gate: float | None = None,
                  motion_ok=None, **kw):
@@ -150,10 +151,6 @@ class PlusTracker(Tracker):
             self.direct[rows] |= is_direct[cols]
         new_direct = z[~matched_c & is_direct]
         new_ghost = z[~matched_c & ~is_direct]
-        if self.ghost_gate is not None and len(new_ghost) and n:
-            far = np.hypot(self.x[:, None, 0] - new_ghost[None, :, 0],
-                           self.x[:, None, 1] - new_ghost[None, :, 1]).min(axis=0)
-            new_ghost = new_ghost[far > self.ghost_gate]
         self.hits = np.where(matched_t, self.hits + 1, 0)
         self.misses = np.where(matched_t, 0, self.misses + 1)
         ok = self.hits >= np.where(self.direct, self.confirm, self.ghost_confirm)
@@ -163,14 +160,27 @@ class PlusTracker(Tracker):
         keep = self.misses < self.max_misses
         if not keep.all():
             self._keep(keep)
-        for zz, flag in ((new_direct, True), (new_ghost, False)):
-            if len(zz):
-                self._spawn(zz)
-                self.direct = np.concatenate([self.direct, np.full(len(zz), flag)])
-                need = self.confirm if flag else self.ghost_confirm
-                self.confirmed[-len(zz):] = need <= 1
+        if len(new_direct):
+            self._spawn_flagged(new_direct, True)
+        if self.ghost_gate is not None and len(new_ghost):
+            # a ghost-only cluster starts a track only farther than the gate from every
+            # track, those of this frame (direct ones first, then in order) included
+            keep_g = []
+            for zz in new_ghost:
+                placed = np.concatenate([self.x[:, :2], np.reshape(keep_g, (-1, 2))])
+                if not len(placed) or np.hypot(*(placed - zz).T).min() > self.ghost_gate:
+                    keep_g.append(zz)
+            new_ghost = np.reshape(keep_g, (-1, 2))
+        if len(new_ghost):
+            self._spawn_flagged(new_ghost, False)
         show = self.confirmed & ((self.misses == 0) | self.output_coasting)
         return self.ids[show], self.x[show], self.misses[show] > 0
+
+    def _spawn_flagged(self, z, flag: bool) -> None:
+        """New tentative tracks at z, marked as born of a direct cluster or not."""
+        self._spawn(z)
+        self.direct = np.concatenate([self.direct, np.full(len(z), flag)])
+        self.confirmed[-len(z):] = (self.confirm if flag else self.ghost_confirm) <= 1
 
     def _keep(self, keep) -> None:
         super()._keep(keep)
@@ -337,15 +347,17 @@ class PlusDetector:
         if p.split and self.tracker.confirmed.any():
             pred = self.tracker.predict(t)[self.tracker.confirmed]
             lab = track_split(lab, px, py, pred, a.d_max_m)
-        ok = lab >= 0
-        n_c = lab.max() + 1 if ok.any() else 0
+        ok = lab >= 0                        # DBSCAN's noise (min_samples > 1) is no cluster
+        if not ok.any():
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        n_c = lab.max() + 1
         has_d = np.bincount(lab[:nd][ok[:nd]], minlength=n_c) > 0
         # a direct point counts 1, a ghost its weight (Plus.conditioning); without
         # conditioning a ghost counts 0 beside direct points, 1 in a ghost-only cluster
-        wg = w if p.conditioning else np.where(has_d[np.maximum(lab[nd:], 0)], 0.0, 1.0)
-        wt = np.r_[np.ones(nd), wg]
-        wt = np.where(ok, wt, 0.0)
-        lb = np.maximum(lab, 0)
+        lg = lab[nd:]
+        wg = w if p.conditioning else np.where(has_d[np.maximum(lg, 0)], 0.0, 1.0)
+        wt = np.r_[np.ones(nd), wg][ok]
+        lb, px, py = lab[ok], px[ok], py[ok]
         sw = np.bincount(lb, weights=wt, minlength=n_c)
         cx = np.bincount(lb, weights=wt * px, minlength=n_c)
         cy = np.bincount(lb, weights=wt * py, minlength=n_c)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
 
 import numpy as np
 import pandas as pd
@@ -12,7 +13,7 @@ import pytest
 from radar_model import Radar, RadarSpec, placement_pose
 from sumo_networks import preset
 from twin import cli
-from twin.bridge import detector_params
+from twin.bridge import detector_params, detector_tunnel
 from twin.detect import detect_log, read_points
 from twin.run import load_run, run
 from twin.scenario import from_dict
@@ -72,6 +73,28 @@ def test_detect_writes_the_design_schema(log, tmp_path, name, capsys):
     assert math.isclose(last["s"].min(), last["x"].min(), abs_tol=1e-6)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frames"] == 40 and summary["methods"]["mmtunnel"]["dropped_non_finite"] == 0
+
+
+def test_detect_params_take_the_plus_table(log, tmp_path):
+    """--params [plus] reaches mmtunnel_plus: the tables are detect_log's with that Plus,
+    and the switch shows (explain = false uses the ghosts an explained ghost is not)."""
+    import detector
+
+    d, _ = log
+    (tmp_path / "p.toml").write_text("[algorithm]\nh_car_m = 1.2\n[plus]\nexplain = false\n")
+    argv = ["detect", str(d / "points.parquet"), "--tunnel", "straight", "--radar",
+            str(d / "radar.toml"), "--method", "mmtunnel_plus", "--quiet"]
+    assert cli.main([*argv, "--params", str(tmp_path / "p.toml"), "--out",
+                     str(tmp_path / "a")]) == 0
+    assert cli.main([*argv, "--out", str(tmp_path / "b")]) == 0
+    tunnel = detector_tunnel(preset("straight"))
+    radar = detector.DetectorRadar(**tomllib.loads((d / "radar.toml").read_text()))
+    want = detector.DetectorParams(tunnel, radar, detector.Algorithm(h_car_m=1.2),
+                                   detector.Plus(explain=False))
+    detect_log(d / "points.parquet", want, ["mmtunnel_plus"], tmp_path / "c")
+    a, b, c = (pd.read_parquet(tmp_path / x / "corrections.parquet") for x in "abc")
+    pd.testing.assert_frame_equal(a, c)
+    assert a["cx"].notna().sum() > b["cx"].notna().sum()
 
 
 def test_detect_bad_input_is_named(log, tmp_path):
@@ -291,6 +314,18 @@ BAD = {
                         "--params a.toml: not valid TOML"),
     "params_not_a_table": ({"a.toml": "algorithm = 5\n"}, {"params": "a.toml"},
                            "algorithm must be a table, got 5"),
+    "params_plus_not_a_table": ({"a.toml": "plus = 5\n"}, {"params": "a.toml"},
+                                "plus must be a table, got 5"),
+    "params_unknown_table": ({"a.toml": "[algoritm]\nh_car_m = 2.0\n"}, {"params": "a.toml"},
+                             "unknown table [algoritm] (did you mean 'algorithm'?); allowed: "
+                             "algorithm, plus"),
+    "params_top_level_key": ({"a.toml": "h_car_m = 2.0\n"}, {"params": "a.toml"},
+                             "'h_car_m' must be inside a table: [algorithm], [plus]"),
+    "params_plus_unknown_key": ({"a.toml": "[plus]\nsplt = false\n"}, {"params": "a.toml"},
+                                "[plus] unknown key 'splt' (did you mean 'split'?)"),
+    "params_plus_bad_value": ({"a.toml": "[plus]\ngeometry = \"curvy\"\n"},
+                              {"params": "a.toml"},
+                              "Plus.geometry must be one of tangent, segment, got 'curvy'"),
     "tunnel_folder": ({"t.toml": None}, {"tunnel": "t.toml"}, "--tunnel t.toml is a folder"),
     "tunnel_binary": ({"t.toml": b"\xff\x00"}, {"tunnel": "t.toml"}, "not UTF-8 text"),
 }

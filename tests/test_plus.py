@@ -4,6 +4,7 @@ against frame by frame, its parameters' errors."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -197,7 +198,8 @@ def _frame(p):
     ig, sec, tx, ty, lp, _ = det._candidates(gx, gy, seg, lat)
     best = int(np.argmin(lp))
     c = np.array([tx[best], ty[best]])
-    direct = c + np.array([[-0.6, 0.2], [0.0, -0.3], [0.6, 0.1]])
+    # not centred on c (their mean is 0.4 m ahead and 0.2 m left of it): a weight shows
+    direct = c + np.array([[-0.2, 0.5], [0.4, -0.1], [1.0, 0.2]])
     pts = np.vstack([np.column_stack([direct, np.full(3, -15.0)]), [[150.0, 9.0, -15.0]]])
     return pts, c, int(sec[best]), direct.mean(axis=0)
 
@@ -230,6 +232,7 @@ def test_an_unexplained_ghost_weighs_by_its_conditioning():
     np.testing.assert_allclose(res.corrected[3], c, atol=1e-12)
     np.testing.assert_allclose([res.tracks["x"][0], res.tracks["y"][0]], want, atol=1e-9)
     assert 0 < w < 1
+    assert np.hypot(*(want - pts[:3, :2].mean(axis=0))) > 0.01      # the weight is visible
     # without conditioning the ghost beside direct points counts 0 ("direct" centre)
     p0 = params(anchors="detections", explain=False, conditioning=False)
     res = _three_frames(p0, pts)
@@ -282,6 +285,18 @@ def test_plus_parameters_round_trip_and_bad_values_name_the_field():
                      (dict(max_sensitivity=0.0), r"Plus\.max_sensitivity must be")):
         with pytest.raises(ValueError, match=msg):
             Plus(**bad)
+    for bad, msg in ((dict(heights_m=1.5), r"Plus\.heights_m must be a list"),
+                     (dict(heights_m="15"), r"Plus\.heights_m must be a list"),
+                     (dict(heights_m=(1.0, 1.0)), r"must not repeat a height"),
+                     (dict(height_sigma_m=True), r"Plus\.height_sigma_m must be a number"),
+                     (dict(height_sigma_m=1e308), r"in \[0, 30\] m"),
+                     (dict(max_sensitivity=True), r"Plus\.max_sensitivity must be"),
+                     (dict(split=1), r"Plus\.split must be true or false")):
+        with pytest.raises(ValueError, match=msg):
+            Plus(**bad)
+    assert Plus(height_sigma_m=np.float32(0.5), ghost_confirm_hits=np.int64(4)).ghost_confirm_hits == 4
+    with pytest.raises(ValueError, match=r"Plus\.heights_m: 20 m is above the tunnel's crown"):
+        params(heights_m=(1.5, 20.0))
     with pytest.raises(ValueError, match=r"\[plus\] unknown key 'splt' \(did you mean 'split'"):
         DetectorParams.from_dict({"plus": {"splt": True}})
     with pytest.raises(ValueError, match=r"unknown table \[pluss\]"):
@@ -293,3 +308,139 @@ def test_make_builds_it_and_rejects_a_near_miss():
     assert "mmtunnel_plus" in detector.METHODS and "mmtunnel_plus" not in detector.PAPER_METHODS
     with pytest.raises(ValueError, match=r"did you mean 'mmtunnel_plus'"):
         detector.make("mmtunnel_pls")
+
+
+def test_explain_is_eq_18s_distance_to_a_direct_point():
+    """Explained exactly when a candidate lies within d_clu of a direct point in Eq. 18's
+    features: along the road that is d_clu / sqrt(0.5) = 5.66 m."""
+    p = params(anchors="detections")
+    pts, c, _, _ = _frame(p)
+    reach = p.algorithm.d_clu / math.sqrt(p.algorithm.weights[1])
+    for along, used in ((0.97 * reach, False), (1.03 * reach, True)):
+        # one direct point only, straight ahead of the candidate along the road
+        frame = np.vstack([[c[0] + along, c[1], -15.0], pts[3]])
+        det = PlusDetector(p)
+        res = det.process(frame, 0.0)
+        assert np.isfinite(res.corrected[1]).all() == used, along
+
+
+def test_eq_17_fuses_with_the_candidate_nearest_an_anchor_within_d_max():
+    det = PlusDetector(params(anchors="detections", explain=False))
+    gx, gy = np.array([150.0]), np.array([9.0])
+    seg, _, lat = det.model.locate(gx, gy)
+    gi, sec, tx, ty, lp, _ = det._candidates(gx, gy, seg, lat)
+    pl = int(np.argmin(lp))
+    other = int(np.argmax(np.hypot(tx - tx[pl], ty - ty[pl])))
+    assert other != pl
+    empty = np.zeros((0, 3))
+    for offset, fused in ((0.9, True), (1.1, False)):
+        # an anchor d_max x offset beside the other candidate, away from the path-loss one
+        away = np.array([tx[other] - tx[pl], ty[other] - ty[pl]])
+        away /= np.hypot(*away)
+        det._previous = np.array([[tx[other], ty[other]]]) + offset * det.params.algorithm.d_max_m * away
+        loc, pos, w = det._ghosts_of_frame(0.0, np.zeros(0, int), empty, gx, gy, seg, lat,
+                                           np.array([-15.0]))
+        want = (0.5 * (np.array([tx[pl], ty[pl]]) + [tx[other], ty[other]]) if fused
+                else np.array([tx[pl], ty[pl]]))
+        np.testing.assert_allclose(pos[0], want, atol=1e-12)
+        # the weight is the path-loss candidate's sector's
+        assert w[0] == det._weight[sec[pl]]
+
+
+def test_a_ghosts_weight_is_its_own_candidates_sector():
+    """Two ghosts in a frame (the second's candidate rows come after the first's): each
+    gets the weight of the sector of its own path-loss candidate."""
+    det = PlusDetector(params(anchors="detections", explain=False))
+    gx, gy = np.array([150.0, 220.0]), np.array([9.0, -10.0])
+    seg, _, lat = det.model.locate(gx, gy)
+    gi, sec, tx, ty, lp, _ = det._candidates(gx, gy, seg, lat)
+    loc, pos, w = det._ghosts_of_frame(0.0, np.zeros(0, int), np.zeros((0, 3)), gx, gy, seg,
+                                       lat, np.array([-15.0, -15.0]))
+    assert loc.tolist() == [0, 1]
+    for g in (0, 1):
+        rows = np.flatnonzero(gi == g)
+        best = rows[np.argmin(lp[rows])]
+        np.testing.assert_allclose(pos[g], [tx[best], ty[best]])
+        assert w[g] == det._weight[sec[best]]
+    assert len(set(w.tolist())) == 2
+
+
+def test_a_cluster_with_one_direct_point_is_a_direct_cluster():
+    det = PlusDetector(params(conditioning=False))
+    x = np.array([150.0])
+    y = np.array([0.5])
+    feat = np.array([[0.5, 150.0 * math.sqrt(0.5), -30.0]])
+    cd, co = det._clusters(0.0, np.array([0]), x, y, feat, np.array([[151.0, 0.6]]),
+                           np.array([0.5]), np.array([-15.0]))
+    np.testing.assert_allclose(cd, [[150.0, 0.5]])                  # the ghost weighs 0
+    assert len(co) == 0
+    det = PlusDetector(params(conditioning=True))
+    cd, co = det._clusters(0.0, np.array([0]), x, y, feat, np.array([[151.0, 0.6]]),
+                           np.array([0.5]), np.array([-15.0]))
+    np.testing.assert_allclose(cd, [[(150.0 + 0.5 * 151.0) / 1.5, (0.5 + 0.5 * 0.6) / 1.5]])
+    assert len(co) == 0
+
+
+def _confirmed_pair(det, gap=7.0):
+    """Two queued cars' tracks, confirmed over three frames of separate clusters."""
+    for k in range(3):
+        pts = np.array([[150.0 + 1.5 * k, -2.0, -15.0], [150.0 + gap + 1.5 * k, -2.0, -15.0]])
+        det.process(pts, 0.1 * k)
+    assert det.tracker.confirmed.sum() == 2
+
+
+def test_the_detector_splits_a_merged_queue_between_its_confirmed_tracks():
+    """Points that bridge two queued cars make one DBSCAN cluster; the split keeps both
+    tracks matched (without it one coasts and is dropped after max_misses)."""
+    bridge = np.array([[154.5, -2.0, -15.0], [156.8, -2.0, -15.0], [158.5, -2.0, -15.0],
+                       [161.5, -2.0, -15.0]])
+    for split, kept in ((True, 2), (False, 1)):
+        det = PlusDetector(params(split=split))
+        _confirmed_pair(det)
+        for k in range(3, 3 + det.params.algorithm.max_misses + 1):
+            res = det.process(bridge + [1.5 * (k - 3), 0, 0], 0.1 * k)
+        assert len(res.tracks) == kept
+        assert (res.tracks["coasting"] == False).all()          # noqa: E712
+
+
+def test_the_split_uses_only_confirmed_tracks():
+    det = PlusDetector(params())
+    _confirmed_pair(det)
+    # a third, tentative track between them (one hit)
+    det.tracker.advance_two(np.zeros((0, 2)), np.zeros((0, 2)), 0.3)
+    det.tracker._spawn_flagged(np.array([[158.0, -2.0]]), True)
+    x = np.array([155.0, 157.0, 159.5, 162.0])
+    y = np.full(4, -2.0)
+    _, s, n = det.model.locate(x, y)
+    from detector.clustering import scaled_features
+    feat = scaled_features(n, s, np.full(4, -15.0), det.params.algorithm.weights)
+    cd, _ = det._clusters(0.4, np.arange(4), x, y, feat, np.zeros((0, 2)), np.zeros(0),
+                          np.zeros(0))
+    assert len(cd) == 2                 # split in two (the confirmed pair), not in three
+
+
+def test_anchors_are_every_tracks_prediction_or_the_reported_ones():
+    det = PlusDetector(params())
+    det.process(np.array([[150.0, -2.0, -15.0]]), 0.0)              # one tentative track
+    assert len(det._anchors(0.1)) == 1 and not det.tracker.confirmed.any()
+    det = PlusDetector(params(anchors="detections"))
+    det.process(np.array([[150.0, -2.0, -15.0]]), 0.0)
+    assert len(det._anchors(0.1)) == 0
+
+
+def test_min_samples_noise_frames_give_no_cluster():
+    p = DetectorParams(STRAIGHT, DetectorRadar(0.0, 0.0, 5.1, 0.0), Algorithm(min_samples=2),
+                       Plus())
+    for conditioning in (True, False):
+        det = PlusDetector(dataclasses.replace(p, plus=Plus(conditioning=conditioning)))
+        assert len(det.process(np.array([[150.0, 0.5, -15.0]]), 0.0).tracks) == 0
+        assert len(det.process(np.array([[150.0, 0.5, -15.0], [150.0, 9.0, -15.0],
+                                         [np.nan, 0.0, 0.0]]), 0.1).tracks) == 0
+
+
+def test_a_ghost_only_cluster_next_to_one_spawned_this_frame_starts_none():
+    tr = _tracker(ghost_gate=4.0)
+    tr.advance_two(np.array([[100.0, 0.0]]), np.array([[102.0, 0.0], [103.0, 1.0],
+                                                         [110.0, 0.0], [111.0, 0.5]]), 0.0)
+    np.testing.assert_allclose(tr.x[:, :2], [[100.0, 0.0], [110.0, 0.0]])
+    assert tr.direct.tolist() == [True, False]

@@ -151,8 +151,12 @@ def cmd_model(args: argparse.Namespace) -> int:
 def cmd_detect(args: argparse.Namespace) -> int:
     import tomllib
 
-    from detector import Algorithm, DetectorParams, DetectorRadar
+    from detector import Algorithm, DetectorParams, DetectorRadar, Plus
+    from detector.params import nearest_name
     from twin.detect import detect_log
+
+    # the tables a --params file may hold
+    PARAMS_TABLES = ("algorithm", "plus")
 
     def fail(msg) -> SystemExit:
         # one line, whatever the library's message looks like (parser errors have newlines)
@@ -190,11 +194,26 @@ def cmd_detect(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise fail(f"--tunnel {args.tunnel}: {exc}") from None
     radar_tbl = table_of("--radar", args.radar, "radar")
-    algo_tbl = table_of("--params", args.params, "algorithm") if args.params else None
+    algo_tbl, plus_tbl = {}, {}
+    if args.params:
+        try:
+            data = tomllib.loads(text_of("--params", args.params))
+        except tomllib.TOMLDecodeError as exc:
+            raise fail(f"--params {args.params}: not valid TOML: {exc}") from None
+        for key in data:
+            if key not in PARAMS_TABLES and not isinstance(data[key], dict):
+                raise fail(f"--params {args.params}: {key!r} must be inside a table: "
+                           f"{', '.join(f'[{t}]' for t in PARAMS_TABLES)}")
+            if key not in PARAMS_TABLES:
+                raise fail(f"--params {args.params}: unknown table [{key}]"
+                           f"{nearest_name(key, PARAMS_TABLES)}; allowed: "
+                           f"{', '.join(PARAMS_TABLES)}")
+        algo_tbl = table_of("--params", args.params, "algorithm")
+        plus_tbl = table_of("--params", args.params, "plus")
     try:
         radar = DetectorRadar.from_dict(radar_tbl)
-        algo = Algorithm.from_dict(algo_tbl) if algo_tbl is not None else Algorithm()
-        params = DetectorParams(tunnel, radar, algo)
+        params = DetectorParams(tunnel, radar, Algorithm.from_dict(algo_tbl),
+                                Plus.from_dict(plus_tbl))
         summary = detect_log(args.points, params, args.method, args.out, args.frames)
     except (ValueError, OSError) as exc:
         raise fail(exc) from None
