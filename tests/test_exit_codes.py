@@ -157,3 +157,25 @@ def _parser_calling(func):
                 sub.set_defaults(func=func)
         return p
     return build
+
+
+def test_a_ctrl_c_that_compiled_code_swallowed_still_stops_the_run(tmp_path):
+    """The CLI's Ctrl-C handler leaves twin.run.INTERRUPTED set as well as raising; the
+    loop checks it every frame, so a KeyboardInterrupt cleared inside compiled code
+    still ends the run before its next frame, landing nothing."""
+    from twin import run as run_mod
+    from twin.scenario import load
+
+    restore = cli._sticky_ctrl_c()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)                      # the handler runs here
+        assert run_mod.INTERRUPTED.is_set()      # as if the exception had been lost
+        with pytest.raises(KeyboardInterrupt):
+            run_mod.run(load(scenario(tmp_path)), tmp_path / "o")
+        assert not (tmp_path / "o" / "summary.json").exists()
+    finally:
+        restore()
+    assert not run_mod.INTERRUPTED.is_set()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -543,6 +543,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     command = getattr(args, "command", "")
+    restore = _sticky_ctrl_c()
     try:
         if command == "detect" and not args.method:
             args.method = ["mmtunnel"]
@@ -569,6 +570,36 @@ def main(argv: list[str] | None = None) -> int:
         first = (str(exc).strip().splitlines() or [""])[0]
         raise _exit(EXIT_CRASHED, f"tunnel-twin {command}: crashed: {type(exc).__name__}: "
                     f"{first} (set {DEBUG_ENV}=1 for the traceback)") from None
+    finally:
+        restore()
+
+
+def _sticky_ctrl_c():
+    """While a command runs, Ctrl-C also sets twin.run.INTERRUPTED (then raises
+    KeyboardInterrupt as Python's own handler does), so that the run loop stops at its
+    next frame even if compiled code cleared the exception. Only where Python's default
+    handler is in place (never over an ignored SIGINT) and in the main thread. Returns
+    the function that puts the old handler back."""
+    import signal
+    import threading
+
+    from twin import run as run_mod
+
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        return lambda: None
+
+    def on_ctrl_c(signum, frame):
+        run_mod.INTERRUPTED.set()
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_ctrl_c)
+
+    def restore():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        run_mod.INTERRUPTED.clear()
+
+    return restore
 
 
 if __name__ == "__main__":

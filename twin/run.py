@@ -13,6 +13,7 @@ import contextlib
 import inspect
 import math
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -34,6 +35,13 @@ from .scoring import score_method
 # load_run and TABLES are read from here too (plots, notebooks)
 __all__ = ["CHUNK_FRAMES", "RUN_FORMAT_VERSION", "TABLES", "load_run", "radar_road", "run",
            "simulate", "summarize"]
+
+
+#: Set by the CLI's Ctrl-C handler (twin.cli.main) before it raises KeyboardInterrupt. The
+#: loop checks it every frame: an interrupt that reached Python inside compiled code and
+#: was cleared there (a Ctrl-C seen lost, the run going on, under a loaded 2-core test
+#: run) still stops the run at the next frame.
+INTERRUPTED = threading.Event()
 
 
 class Progress:
@@ -164,6 +172,8 @@ def simulate(scn: Scenario, quiet: bool = True, on_chunk=None, chunk_frames: int
     bar = Progress(scn.frames, scn.name, quiet)
     with Simulation(net, scn.demand, seed=scn.seed, duration_s=scn.duration_s) as sim:
         for k in range(scn.frames):
+            if INTERRUPTED.is_set():
+                raise KeyboardInterrupt
             t0 = time.perf_counter()
             st = sim.step()
             t = sim.time
