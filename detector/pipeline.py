@@ -73,6 +73,19 @@ class FramesResult:
     dropped: np.ndarray
 
 
+def frame_times(times, last: float | None) -> list[float]:
+    """The frames' times as floats, checked: finite, and never earlier than the one
+    before (``last``: the detector's previous frame's, or None)."""
+    times = [float(t) for t in times]
+    for t in times:
+        if not math.isfinite(t):
+            raise ValueError(f"frame time t must be finite, got {t!r}")
+        if last is not None and t < last:
+            raise ValueError(f"frame time went backwards: t={t} after t={last}")
+        last = t
+    return times
+
+
 class Detector:
     """One method of the pipeline; stateful (tracker, previous detections)."""
 
@@ -116,14 +129,7 @@ class Detector:
         DBSCAN, the cluster centres and the tracker."""
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         bounds = np.asarray(bounds, dtype=np.int64)
-        times = [float(t) for t in times]
-        last = self._t
-        for t in times:
-            if not math.isfinite(t):
-                raise ValueError(f"frame time t must be finite, got {t!r}")
-            if last is not None and t < last:
-                raise ValueError(f"frame time went backwards: t={t} after t={last}")
-            last = t
+        times = frame_times(times, self._t)
         n_frames = len(times)
         finite = np.isfinite(pts).all(axis=1)
         n = len(pts)

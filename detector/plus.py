@@ -50,15 +50,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from .clustering import dbscan, scaled_features
 from .correction import _first_per_ghost, candidates, curve_tangents, label_ghosts
 from .params import DetectorParams
-from .tracking import TRACK_DTYPE, Tracker, cv_matrices, tracks_of
-
-#: cost of a gated pair in the assignment (finite, so scipy finds a full assignment)
-_LARGE = 1e6
+from .tracking import TRACK_DTYPE, Tracker, tracks_of
 
 
 def height_sensitivity(model, sector) -> np.ndarray:
@@ -128,11 +124,7 @@ class PlusTracker(Tracker):
     def advance_two(self, direct: np.ndarray, ghost_only: np.ndarray, t: float):
         """Advance to t with the direct clusters' centres (k, 2) and the ghost-only
         clusters' (g, 2); returns what :meth:`Tracker.advance` returns."""
-        if self.t is not None and len(self.x):
-            F, Q = cv_matrices(t - self.t, self.accel_noise)
-            self.x = self.x @ F.T                   # predict: x = F x, P = F P F' + Q
-            self.P = F @ self.P @ F.T + Q
-        self.t = t
+        self._predict_to(t)
         n = len(self.x)
         z = np.concatenate([np.reshape(direct, (-1, 2)), np.reshape(ghost_only, (-1, 2))])
         is_direct = np.r_[np.ones(len(direct), bool), np.zeros(len(ghost_only), bool)]
@@ -140,11 +132,7 @@ class PlusTracker(Tracker):
         matched_c = np.zeros(len(z), bool)
         ggate = self.gate if self.ghost_gate is None else self.ghost_gate
         if n and len(z):
-            cost = np.hypot(self.x[:, None, 0] - z[None, :, 0], self.x[:, None, 1] - z[None, :, 1])
-            gated = cost > np.where(is_direct, self.gate, ggate)[None, :]
-            rows, cols = linear_sum_assignment(np.where(gated, _LARGE, cost))
-            ok = ~gated[rows, cols]
-            rows, cols = rows[ok], cols[ok]
+            rows, cols = self._associate(z, np.where(is_direct, self.gate, ggate))
             self._update(rows, z[cols])
             matched_t[rows] = True
             matched_c[cols] = True
@@ -239,18 +227,11 @@ class PlusDetector:
         """Consecutive frames, as detector.Detector.process_frames (the same numbers as
         frame by frame): labels and features for all frames at once, the rest frame by
         frame."""
-        from .pipeline import FramesResult
+        from .pipeline import FramesResult, frame_times
 
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         bounds = np.asarray(bounds, dtype=np.int64)
-        times = [float(t) for t in times]
-        last = self._t
-        for t in times:
-            if not math.isfinite(t):
-                raise ValueError(f"frame time t must be finite, got {t!r}")
-            if last is not None and t < last:
-                raise ValueError(f"frame time went backwards: t={t} after t={last}")
-            last = t
+        times = frame_times(times, self._t)
         a = self.params.algorithm
         n = len(pts)
         finite = np.isfinite(pts).all(axis=1)

@@ -104,23 +104,12 @@ class Tracker:
         """:meth:`step` without building its output: the confirmed tracks' ids (m,),
         states (m, 4) x, y, vx, vy and whether each coasts (m,) (tracks_of joins
         many frames' at once)."""
-        if self.t is not None and len(self.x):
-            dt = t - self.t
-            F, Q = cv_matrices(dt, self.accel_noise)
-            # predict: x = F x, P = F P F' + Q
-            self.x = self.x @ F.T
-            self.P = F @ self.P @ F.T + Q
-        self.t = t
+        self._predict_to(t)
         n, k = len(self.x), len(centres)
         matched_t = np.zeros(n, bool)
         matched_c = np.zeros(k, bool)
         if n and k:
-            cost = np.hypot(self.x[:, None, 0] - centres[None, :, 0],
-                            self.x[:, None, 1] - centres[None, :, 1])
-            gated = cost > self.gate
-            rows, cols = linear_sum_assignment(np.where(gated, _LARGE, cost))
-            ok = ~gated[rows, cols]
-            rows, cols = rows[ok], cols[ok]
+            rows, cols = self._associate(centres, self.gate)
             self._update(rows, centres[cols])
             matched_t[rows] = True
             matched_c[cols] = True
@@ -139,6 +128,23 @@ class Tracker:
             # later steps (predict makes a new x before _update writes into it)
             return self.ids, self.x, self.misses > 0
         return self.ids[show], self.x[show], self.misses[show] > 0
+
+    def _associate(self, z: np.ndarray, gate):
+        """GNN: the (track, measurement) pairs of the least total Euclidean distance
+        among pairs within ``gate`` (m; a scalar, or one per measurement)."""
+        cost = np.hypot(self.x[:, None, 0] - z[None, :, 0], self.x[:, None, 1] - z[None, :, 1])
+        gated = cost > np.broadcast_to(gate, (len(z),))[None, :]
+        rows, cols = linear_sum_assignment(np.where(gated, _LARGE, cost))
+        ok = ~gated[rows, cols]
+        return rows[ok], cols[ok]
+
+    def _predict_to(self, t: float) -> None:
+        """Step every track to time t: x = F x, P = F P F' + Q."""
+        if self.t is not None and len(self.x):
+            F, Q = cv_matrices(t - self.t, self.accel_noise)
+            self.x = self.x @ F.T
+            self.P = F @ self.P @ F.T + Q
+        self.t = t
 
     def _update(self, rows: np.ndarray, z: np.ndarray) -> None:
         every = len(rows) == len(self.x)       # rows is then 0..n-1 (sorted, unique)
