@@ -239,13 +239,20 @@ def _table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _load_scenario(path: str):
+def _load_scenario(path: str, args: argparse.Namespace | None = None):
     from twin.scenario import ScenarioError, load
 
     try:
-        return load(path)
+        return load(path, **_overrides(args)) if args is not None else load(path)
     except ScenarioError as exc:
         raise SystemExit(f"tunnel-twin: {exc}") from None
+
+
+def _overrides(args: argparse.Namespace) -> dict:
+    """The --duration / --seed / --methods a command was given (None where not)."""
+    methods = getattr(args, "methods", None)
+    return {"duration_s": getattr(args, "duration", None), "seed": getattr(args, "seed", None),
+            "methods": None if methods is None else [m.strip() for m in methods.split(",")]}
 
 
 def _run_checked(cmd: str, scn, out: Path, quiet: bool) -> dict:
@@ -286,7 +293,7 @@ def _check_folder(cmd: str, out: Path) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    scn = _load_scenario(args.scenario)
+    scn = _load_scenario(args.scenario, args)
     _check_out("run", Path(args.out), args.force)     # before any network is built
     summary = _run_checked("run", scn, Path(args.out), args.quiet)
     if args.plots:
@@ -302,7 +309,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from sumo_networks.paths import PathEscapeError, confined, safe_slug
     from twin.plots import method_bars
 
-    scn = _load_scenario(args.scenario)
+    scn = _load_scenario(args.scenario, args)
     try:  # the default folder is named by the file's contents: slugged, kept under runs/
         out = Path(args.out) if args.out else confined("runs", safe_slug(scn.name))
     except PathEscapeError as exc:
@@ -310,12 +317,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
     # compare re-runs into its folder by design (make demo): an earlier run is
     # replaced, and said so; a file or a folder of other files is refused
     replaced = _check_out("compare", out, force=True)
-    summary = _run_checked("compare", scn, out, args.quiet)
-    if replaced:
-        print(f"replaced the earlier run in {out}")
+    summary = _run_checked("compare", scn, out, args.quiet or args.json)
     table = _table(summary)
     (out / "methods.txt").write_text(table + "\n")
     method_bars(out, summary)
+    if args.json:
+        keys = ("precision", "recall", "f1", "occluded_recall", "mota", "idf1",
+                "spatial_lag_m", "tp", "fp", "fn")
+        print(json.dumps({"scenario": scn.name, "run_directory": str(out),
+                          "frames": summary["frames"],
+                          "methods": {m: {k: v.get(k) for k in keys}
+                                      for m, v in summary["methods"].items()}}, indent=2))
+        return 0
+    if replaced:
+        print(f"replaced the earlier run in {out}")
     print(f"{scn.name}: {summary['frames']} frames, "
           f"{summary['truth_vehicle_frames_in_region']} vehicle-frames in range "
           f"({summary['occluded_vehicle_frames_in_region']} occluded)\n")
@@ -348,7 +363,8 @@ def cmd_suite(args: argparse.Namespace) -> int:
         _check_folder("suite", Path(args.out))
     try:
         records = run_suite(args.folder, junit=args.junit, out_dir=args.out, quiet=args.quiet,
-                            log=(lambda *_: None) if args.quiet else print)
+                            log=(lambda *_: None) if args.quiet else print,
+                            pattern=args.pattern, overrides=_overrides(args))
     except ScenarioError as exc:
         raise SystemExit(f"tunnel-twin suite: {exc}") from None
     bad = [r for r in records if not r["ok"]]
@@ -413,8 +429,31 @@ def cmd_coverage(args: argparse.Namespace) -> int:
     return 0
 
 
+def _version() -> str:
+    """The installed package's version (pyproject.toml)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("tunnel-twin")
+    except PackageNotFoundError:          # run from a source tree that was never installed
+        return "unknown (not installed)"
+
+
+def _what_if_options(parser) -> None:
+    """--duration, --seed, --methods: a scenario's figures changed for this run only."""
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="simulated seconds instead of the scenario's duration_s")
+    parser.add_argument("--seed", type=int, metavar="N",
+                        help="traffic seed instead of the scenario's (the radar's too, "
+                             "unless its [radar] seed is set)")
+    parser.add_argument("--methods", metavar="LIST",
+                        help="comma-separated detector methods instead of [detector] methods, "
+                             "e.g. raw,mmtunnel (plugins still run)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tunnel-twin", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"tunnel-twin {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demo", help="build the three preset networks and run traffic in each")
     d.add_argument("--duration", type=float, default=60.0, help="seconds per preset (60)")
@@ -427,17 +466,21 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("tunnel", help="a preset name or a TOML file with a TunnelSpec table")
     n.set_defaults(func=cmd_network)
     r = sub.add_parser("run", help="run a scenario, write its run directory")
-    r.add_argument("scenario")
-    r.add_argument("--out", required=True)
+    r.add_argument("scenario", help="the scenario's TOML file")
+    r.add_argument("--out", required=True, help="the run directory to write")
     r.add_argument("--plots", action="store_true", help="also write the plots and the replay")
     r.add_argument("--force", action="store_true",
                    help="replace the run already in --out (never other files)")
-    r.add_argument("--quiet", action="store_true")
+    _what_if_options(r)
+    r.add_argument("--quiet", action="store_true", help="no progress, no method table")
     r.set_defaults(func=cmd_run)
     c = sub.add_parser("compare", help="run a scenario and print/save the method table")
-    c.add_argument("scenario")
+    c.add_argument("scenario", help="the scenario's TOML file")
     c.add_argument("--out", help="run directory (default runs/NAME)")
-    c.add_argument("--quiet", action="store_true")
+    c.add_argument("--json", action="store_true",
+                   help="print the methods' figures as JSON instead of the table")
+    _what_if_options(c)
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=cmd_compare)
     bu = sub.add_parser("budget", help="headroom of ghost correction: oracles per stage")
     bu.add_argument("scenario")
@@ -446,10 +489,14 @@ def build_parser() -> argparse.ArgumentParser:
     bu.add_argument("--quiet", action="store_true")
     bu.set_defaults(func=cmd_budget)
     su = sub.add_parser("suite", help="run every scenario of a folder, check [expect]")
-    su.add_argument("folder")
+    su.add_argument("folder", help="a folder of scenario files (*.toml, not _*.toml)")
     su.add_argument("--junit", help="write JUnit XML here")
     su.add_argument("--out", help="keep each run directory under this folder")
-    su.add_argument("--quiet", action="store_true")
+    su.add_argument("-k", dest="pattern", metavar="PATTERN",
+                    help="only the scenarios whose file name (without .toml) matches: a shell "
+                         "pattern (cars-*) or, without * ? [, a substring")
+    _what_if_options(su)
+    su.add_argument("--quiet", action="store_true", help="no progress, one line per scenario")
     su.set_defaults(func=cmd_suite)
     pl = sub.add_parser("plot", help="plots (PNG) and a replay (GIF) of a run directory")
     pl.add_argument("run_dir")
@@ -549,7 +596,7 @@ def main(argv: list[str] | None = None) -> int:
             args.method = ["mmtunnel"]
         if command == "sweep" and not args.sweep and not args.rebuild:
             raise SystemExit("tunnel-twin sweep: give SWEEP.toml (or --rebuild with --out)")
-        if getattr(args, "duration", 1.0) <= 0:
+        if getattr(args, "duration", None) is not None and args.duration <= 0:
             raise SystemExit(f"tunnel-twin {command}: --duration must be > 0, got "
                              f"{args.duration}")
         return args.func(args)

@@ -170,9 +170,47 @@ def _one_line(text: str) -> str:
     return " ".join(text.split("\n"))
 
 
-def load(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
-    return from_dict(read_toml(path), source=str(path))
+def load(path: str | Path, duration_s: float | None = None, seed: int | None = None,
+         methods=None) -> Scenario:
+    """Read and validate a scenario file; ``duration_s``, ``seed`` and ``methods``
+    (each None: the file's) replace its figures for this run (:func:`with_overrides`)."""
+    data = with_overrides(read_toml(path), duration_s=duration_s, seed=seed, methods=methods)
+    return from_dict(data, source=str(path))
+
+
+def with_overrides(data: dict, duration_s: float | None = None, seed: int | None = None,
+                   methods=None) -> dict:
+    """A scenario table with its duration_s, seed or [detector] methods replaced (the
+    CLI's --duration, --seed, --methods), validated as the file's own would be. The
+    radar's seed follows ``seed`` unless [radar] seed is set. With ``methods``, the
+    [expect] bounds of methods no longer run are left out (an f1_order naming one, whole);
+    the plugins still run."""
+    data = dict(data)
+    if duration_s is not None:
+        data["duration_s"] = duration_s
+    if seed is not None:
+        data["seed"] = seed
+    if methods is not None:
+        det = dict(data.get("detector", {})) if isinstance(data.get("detector"), dict) else {}
+        det["methods"] = list(methods)
+        data["detector"] = det
+        names = set(methods) | {plugin_name(p) for p in det.get("plugins", ())
+                                if isinstance(p, str)}
+        expect = data.get("expect")
+        if isinstance(expect, dict):
+            kept = {}
+            for k, v in expect.items():
+                if k == "f1_order":
+                    if isinstance(v, list) and set(v) <= names:
+                        kept[k] = v
+                elif isinstance(v, dict):
+                    bounds = {m: b for m, b in v.items() if m in names}
+                    if bounds:
+                        kept[k] = bounds
+                else:
+                    kept[k] = v
+            data["expect"] = kept
+    return data
 
 
 def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:

@@ -3,6 +3,7 @@ JUnit XML for a user's CI."""
 
 from __future__ import annotations
 
+import fnmatch
 import math
 import time
 import xml.etree.ElementTree as ET
@@ -37,10 +38,10 @@ def check_expect(summary: dict, expect: dict) -> list[str]:
     return failures
 
 
-def _load(path: Path):
+def _load(path: Path, overrides: dict | None = None):
     """:func:`load`; a plugin whose import raises or calls sys.exit() is bad input too."""
     try:
-        return load(path)
+        return load(path, **(overrides or {}))
     except (ScenarioError, KeyboardInterrupt):
         raise
     except BaseException as exc:
@@ -74,12 +75,30 @@ def scenario_files(folder: str | Path) -> list[Path]:
     return files
 
 
+def select(files: list[Path], pattern: str | None) -> list[Path]:
+    """The files whose name without .toml matches ``pattern``: a shell pattern when it
+    holds * ? or [, else a substring; ScenarioError naming the pattern when none does."""
+    if pattern is None:
+        return files
+    glob = any(c in pattern for c in "*?[")
+    chosen = [p for p in files
+              if (fnmatch.fnmatchcase(p.stem, pattern) if glob else pattern in p.stem)]
+    if not chosen:
+        raise ScenarioError(f"-k {pattern!r} matches none of the {len(files)} scenario files "
+                            f"({', '.join(p.stem for p in files[:5])}"
+                            f"{', ...' if len(files) > 5 else ''})")
+    return chosen
+
+
 def run_suite(folder: str | Path, junit: str | Path | None = None, out_dir=None,
-              quiet: bool = True, log=print) -> list[dict]:
-    """Run every scenario; returns one record per scenario (name, ok, failures, time,
-    summary). Every file is validated before the first one runs."""
-    files = scenario_files(folder)
-    scenarios = [_load(p) for p in files]         # bad input fails before any SUMO run
+              quiet: bool = True, log=print, pattern: str | None = None,
+              overrides: dict | None = None) -> list[dict]:
+    """Run every scenario (whose file name matches ``pattern``: :func:`select`); returns
+    one record per scenario (name, ok, failures, time, summary). ``overrides``:
+    duration_s / seed / methods for every scenario (twin.scenario.with_overrides).
+    Every file is validated before the first one runs."""
+    files = select(scenario_files(folder), pattern)
+    scenarios = [_load(p, overrides) for p in files]    # bad input fails before any run
     check_unique_names(files, scenarios)           # JUnit case names and run folders
     dirs = run_dirs(out_dir, files, scenarios)     # slugs of distinct names can collide too
     records = []

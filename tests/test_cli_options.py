@@ -1,0 +1,121 @@
+"""The CLI's what-if options (issue 16, "CLI for CI"): --duration, --seed, --methods on
+run / compare / suite, suite -k, compare --json, --version, help on every argument."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import tomli_w
+
+from twin import cli
+from twin.scenario import ScenarioError, load, with_overrides
+from twin.suite import scenario_files, select
+
+SMALL = {
+    "name": "small", "seed": 1, "duration_s": 3.0,
+    "tunnel": {"preset": "straight"},
+    "radar": {"placement": "entrance"},
+    "traffic": {"vehicle": [{"vclass": "car", "lane": 0, "speed_mps": 15.0,
+                             "depart_station_m": 60.0}]},
+    "detector": {"methods": ["raw", "ghost_removal", "mmtunnel"]},
+    "expect": {"f1_min": {"raw": 0.0, "mmtunnel": 0.0},
+               "f1_order": ["mmtunnel", "raw"]},
+}
+
+
+def write(path, table):
+    path.write_text(tomli_w.dumps(table))
+    return path
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out.strip()
+    assert out.startswith("tunnel-twin ") and out != "tunnel-twin "
+
+
+def test_run_takes_duration_seed_and_methods(tmp_path):
+    p = write(tmp_path / "s.toml", SMALL)
+    out = tmp_path / "o"
+    assert cli.main(["run", str(p), "--out", str(out), "--duration", "1.5", "--seed", "7",
+                     "--methods", "raw, mmtunnel_plus", "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["frames"] == 15 and s["seed"] == 7 and s["duration_s"] == 1.5
+    assert set(s["methods"]) == {"raw", "mmtunnel_plus"}
+
+
+def test_seed_moves_the_radars_seed_unless_the_radar_has_its_own(tmp_path):
+    p = write(tmp_path / "s.toml", SMALL)
+    assert load(p, seed=9).radar_seed == 9 and load(p).radar_seed == 1
+    q = write(tmp_path / "r.toml", SMALL | {"radar": {"placement": "entrance", "seed": 4}})
+    assert load(q, seed=9).radar_seed == 4 and load(q, seed=9).seed == 9
+
+
+def test_methods_leave_out_the_bounds_of_methods_not_run():
+    d = with_overrides(SMALL, methods=["raw", "ghost_removal"])
+    assert d["detector"]["methods"] == ["raw", "ghost_removal"]
+    assert d["expect"] == {"f1_min": {"raw": 0.0}}          # f1_order named mmtunnel
+    assert SMALL["detector"]["methods"] == ["raw", "ghost_removal", "mmtunnel"]  # unchanged
+    d = with_overrides(SMALL, methods=["mmtunnel", "raw"])
+    assert d["expect"]["f1_order"] == ["mmtunnel", "raw"]
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--methods", "raw,mmtunnl"], "unknown method 'mmtunnl' (did you mean 'mmtunnel'?)"),
+    (["--seed", "-1"], "seed must be an integer in [0, 2^31)"),
+    (["--duration", "0.01"], "at least one frame"),
+    (["--duration", "0"], "--duration must be > 0"),
+])
+def test_bad_what_ifs_are_one_line_before_anything_is_written(tmp_path, argv, says):
+    p = write(tmp_path / "s.toml", SMALL)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["run", str(p), "--out", str(tmp_path / "o"), "--quiet", *argv])
+    assert exc.value.code == cli.EXIT_BAD_INPUT
+    assert says in str(exc.value) and "\n" not in str(exc.value)
+    assert not (tmp_path / "o").exists()
+
+
+def test_compare_json(tmp_path, capsys):
+    p = write(tmp_path / "s.toml", SMALL)
+    assert cli.main(["compare", str(p), "--out", str(tmp_path / "c"), "--json",
+                     "--methods", "ghost_removal,mmtunnel", "--duration", "2"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["frames"] == 20 and set(got["methods"]) == {"ghost_removal", "mmtunnel"}
+    assert set(got["methods"]["mmtunnel"]) >= {"f1", "precision", "recall", "tp", "fp", "fn"}
+    assert (tmp_path / "c" / "methods.txt").exists()
+
+
+def test_suite_k_selects_by_shell_pattern_or_substring(tmp_path):
+    for n in ("cars-a", "cars-b", "trucks-a"):
+        write(tmp_path / f"{n}.toml", SMALL | {"name": n})
+    files = scenario_files(tmp_path)
+    assert [p.stem for p in select(files, "cars-*")] == ["cars-a", "cars-b"]
+    assert [p.stem for p in select(files, "-a")] == ["cars-a", "trucks-a"]
+    assert [p.stem for p in select(files, None)] == ["cars-a", "cars-b", "trucks-a"]
+    with pytest.raises(ScenarioError, match=r"-k 'bus\*' matches none of the 3"):
+        select(files, "bus*")
+
+
+def test_suite_runs_the_selection_with_the_what_ifs(tmp_path, capsys):
+    plain = {k: v for k, v in SMALL.items() if k != "expect"}
+    for n in ("cars-a", "trucks-a"):
+        write(tmp_path / f"{n}.toml", plain | {"name": n})
+    code = cli.main(["suite", str(tmp_path), "-k", "trucks", "--duration", "2", "--seed", "3",
+                     "--methods", "raw,mmtunnel", "--out", str(tmp_path / "runs"), "--quiet"])
+    assert code == 0 and "1 passed, 0 failed" in capsys.readouterr().out
+    s = json.loads((tmp_path / "runs" / "trucks-a" / "summary.json").read_text())
+    assert s["frames"] == 20 and s["seed"] == 3 and set(s["methods"]) == {"raw", "mmtunnel"}
+    assert not (tmp_path / "runs" / "cars-a").exists()
+    with pytest.raises(SystemExit, match=r"-k 'bus' matches none"):
+        cli.main(["suite", str(tmp_path), "-k", "bus", "--quiet"])
+
+
+@pytest.mark.parametrize("command", ["run", "compare", "suite"])
+def test_every_argument_has_help(command):
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices[command]
+    missing = [a.dest for a in sub._actions if a.dest != "help" and not a.help]
+    assert missing == []
