@@ -119,3 +119,26 @@ def test_every_argument_has_help(command):
     sub = next(a for a in parser._actions if a.dest == "command").choices[command]
     missing = [a.dest for a in sub._actions if a.dest != "help" and not a.help]
     assert missing == []
+
+
+def test_each_sweep_run_keeps_its_resolved_scenario_that_re_runs_the_same(tmp_path):
+    import math
+
+    write(tmp_path / "base.toml", {k: v for k, v in SMALL.items() if k != "expect"})
+    write(tmp_path / "sw.toml", {"name": "sw", "base": "base.toml",
+                                 "axis": [{"key": "seed", "values": [1, 2]},
+                                          {"key": "detector.plus.split", "values": [False]}]})
+    assert cli.main(["sweep", str(tmp_path / "sw.toml"), "--out", str(tmp_path / "o"),
+                     "--workers", "1", "--quiet"]) == 0
+    runs = sorted((tmp_path / "o" / "runs").iterdir())
+    assert len(runs) == 2
+    for d in runs:
+        scn = load(d / "scenario.toml")
+        assert scn.plus.split is False and scn.seed in (1, 2)
+        result = json.loads((d / "result.json").read_text())
+        out = tmp_path / f"re-{d.name}"
+        assert cli.main(["run", str(d / "scenario.toml"), "--out", str(out), "--quiet"]) == 0
+        again = json.loads((out / "summary.json").read_text())["methods"]
+        for m, v in result["methods"].items():
+            a, b = v["f1"], again[m]["f1"]
+            assert (a is None and b is None) or math.isclose(a, b, abs_tol=1e-12), m

@@ -64,6 +64,10 @@ _ADDRESS = re.compile(r"^(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,
 # -- one run (runs in a worker process) ---------------------------------------------------
 
 
+#: each sweep run's resolved scenario, in its runs/<id>/ folder
+SCENARIO_FILE = "scenario.toml"
+
+
 def _write_record(d: Path, name: str, record: dict) -> None:
     d.mkdir(parents=True, exist_ok=True)
     tmp = d / f".{name}.{os.getpid()}.tmp"
@@ -74,14 +78,21 @@ def _write_record(d: Path, name: str, record: dict) -> None:
 def run_one(run: dict, out_dir: str) -> dict:
     """Run one scenario and write its result (or its error) atomically; returns it.
 
-    Metrics only: nothing but the record is written (no tables); the run's temporary
+    Metrics only: nothing but the record and the run's resolved scenario (runs/<id>/
+    scenario.toml, the base with the run's axes applied: ``tunnel-twin run`` or
+    ``compare`` re-runs it with its tables and plots) is written; the run's temporary
     files go to runs/<id>/.tmp, emptied first (a killed earlier attempt) and removed at
     the end. Every exception but KeyboardInterrupt (the user's Ctrl-C) is recorded:
     SystemExit and GeneratorExit from a plugin are a failed run, not a stopped sweep."""
+    import tomli_w
+
     from .run import run as run_scenario
 
     d = Path(out_dir) / "runs" / run["id"]
     d.mkdir(parents=True, exist_ok=True)
+    tmp = d / f".{SCENARIO_FILE}.{os.getpid()}.tmp"
+    tmp.write_text(tomli_w.dumps(run["scenario"]))
+    os.replace(tmp, d / SCENARIO_FILE)
     scratch = d / ".tmp"
     shutil.rmtree(scratch, ignore_errors=True)
     scratch.mkdir()
