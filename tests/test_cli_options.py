@@ -142,3 +142,35 @@ def test_each_sweep_run_keeps_its_resolved_scenario_that_re_runs_the_same(tmp_pa
         for m, v in result["methods"].items():
             a, b = v["f1"], again[m]["f1"]
             assert (a is None and b is None) or math.isclose(a, b, abs_tol=1e-12), m
+
+
+def test_the_readme_example_scenario_runs_as_written(tmp_path):
+    """The README's "Writing a scenario" TOML block, as printed, loads and runs."""
+    from pathlib import Path
+
+    text = (Path(__file__).parent.parent / "README.md").read_text()
+    block = text.split("### Writing a scenario", 1)[1].split("```toml\n", 1)[1]
+    block = block.split("```", 1)[0]
+    (tmp_path / "example.toml").write_text(block)
+    scn = load(tmp_path / "example.toml")
+    assert scn.plus.split and scn.methods == ("raw", "ghost_removal", "mmtunnel")
+    out = tmp_path / "o"
+    assert cli.main(["run", str(tmp_path / "example.toml"), "--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["frames"] == 400 and s["truth_vehicle_frames_in_region"] > 0
+
+
+def test_a_run_too_short_to_see_a_vehicle_says_so(tmp_path, capsys):
+    p = write(tmp_path / "s.toml", {k: v for k, v in SMALL.items() if k != "expect"}
+              | {"traffic": {"flow": [{"vclass": "car", "per_hour": 600.0}]}})
+    assert cli.main(["run", str(p), "--out", str(tmp_path / "o"), "--duration", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: no vehicle reached the sensing region (50-350 m from the radar) in 1 s" in err
+    assert "duration too short" in err
+    # --quiet drops the progress, not the warning (a CI log is where it matters)
+    assert cli.main(["run", str(p), "--out", str(tmp_path / "o2"), "--duration", "1",
+                     "--quiet"]) == 0
+    assert "no vehicle reached the sensing region" in capsys.readouterr().err
+    assert cli.main(["run", str(p), "--out", str(tmp_path / "o3"), "--duration", "30",
+                     "--quiet"]) == 0
+    assert "warning" not in capsys.readouterr().err      # vehicles seen: nothing to say

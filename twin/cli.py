@@ -271,6 +271,12 @@ def _run_checked(cmd: str, scn, out: Path, quiet: bool) -> dict:
         more = ", ..." if sumo["scripted_not_departed"] > len(ids) else ""
         print(f"note: {sumo['scripted_not_departed']} scripted vehicle(s) were still waiting "
               f"to be inserted at the end: {', '.join(ids[:5])}{more}", file=sys.stderr)
+    if not summary.get("truth_vehicle_frames_in_region"):
+        near, far = scn.algorithm.sensing_m
+        print(f"warning: no vehicle reached the sensing region ({near:g}-{far:g} m from the "
+              f"radar) in {scn.duration_s:g} s: duration too short? Vehicles enter "
+              f"{scn.tunnel.approach_m:g} m before the entrance portal; every F1 is n/a",
+              file=sys.stderr)
     return summary
 
 
