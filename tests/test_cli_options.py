@@ -113,12 +113,13 @@ def test_suite_runs_the_selection_with_the_what_ifs(tmp_path, capsys):
         cli.main(["suite", str(tmp_path), "-k", "bus", "--quiet"])
 
 
-@pytest.mark.parametrize("command", ["run", "compare", "suite"])
-def test_every_argument_has_help(command):
+def test_every_argument_of_every_command_has_help():
     parser = cli.build_parser()
-    sub = next(a for a in parser._actions if a.dest == "command").choices[command]
-    missing = [a.dest for a in sub._actions if a.dest != "help" and not a.help]
-    assert missing == []
+    commands = next(a for a in parser._actions if a.dest == "command").choices
+    missing = {name: [a.dest for a in sub._actions if a.dest != "help" and not a.help]
+               for name, sub in commands.items()}
+    assert {k: v for k, v in missing.items() if v} == {}
+    assert len(commands) >= 13
 
 
 def test_each_sweep_run_keeps_its_resolved_scenario_that_re_runs_the_same(tmp_path):

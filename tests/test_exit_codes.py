@@ -70,13 +70,23 @@ def test_a_failed_check_is_exit_1(tmp_path):
     assert "0 passed, 1 failed" in r.stdout
 
 
+def _as_from_a_shell() -> None:
+    """The child starts with Ctrl-C deliverable and at its default, as a shell starts a
+    command. Found: in a pytest-xdist worker SIGINT is now and then not deliverable
+    (the worker's own os.kill(SIGINT) did not raise, and a child inherited it and ran to
+    its end), which a child inherits across exec; not the CLI's doing."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_is_exit_130_one_line_and_nothing_half_written(tmp_path):
     p = scenario(tmp_path, duration_s=600.0,
                  traffic={"flow": [{"vclass": "car", "per_hour": 1500.0}]})
     out = tmp_path / "o"
     proc = subprocess.Popen([sys.executable, "-m", "twin.cli", "run", str(p), "--out", str(out)],
                             cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(TESTS)),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_as_from_a_shell)
     deadline = time.monotonic() + 120
     # wait until the run is under way: its staging folder exists inside --out
     while time.monotonic() < deadline and not any(out.glob(".writing-*")):
@@ -166,6 +176,10 @@ def test_a_ctrl_c_that_compiled_code_swallowed_still_stops_the_run(tmp_path):
     from twin import run as run_mod
     from twin.scenario import load
 
+    # Ctrl-C deliverable and at Python's default, as in the CLI's own process
+    # (_as_from_a_shell: the test worker's is not always)
+    old_mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+    old_handler = signal.signal(signal.SIGINT, signal.default_int_handler)
     restore = cli._sticky_ctrl_c()
     try:
         with pytest.raises(KeyboardInterrupt):
@@ -179,3 +193,5 @@ def test_a_ctrl_c_that_compiled_code_swallowed_still_stops_the_run(tmp_path):
         restore()
     assert not run_mod.INTERRUPTED.is_set()
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    signal.signal(signal.SIGINT, old_handler)
+    signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
