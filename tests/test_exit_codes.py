@@ -171,8 +171,9 @@ def _parser_calling(func):
 
 def test_a_ctrl_c_that_compiled_code_swallowed_still_stops_the_run(tmp_path):
     """The CLI's Ctrl-C handler leaves twin.run.INTERRUPTED set as well as raising; the
-    loop checks it every frame, so a KeyboardInterrupt cleared inside compiled code
-    still ends the run before its next frame, landing nothing."""
+    loop checks it every frame, so a KeyboardInterrupt that did not get out (a numba
+    kernel's SystemError a suite records) still ends the next run before its first
+    frame, landing nothing."""
     from twin import run as run_mod
     from twin.scenario import load
 

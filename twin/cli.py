@@ -630,7 +630,8 @@ def main(argv: list[str] | None = None) -> int:
 def _sticky_ctrl_c():
     """While a command runs, Ctrl-C also sets twin.run.INTERRUPTED (then raises
     KeyboardInterrupt as Python's own handler does), so that the run loop stops at its
-    next frame even if compiled code cleared the exception. Only where Python's default
+    next frame even where the exception did not get out (a numba kernel's SystemError
+    recorded by a suite as a failed case). Only where Python's default
     handler is in place (never over an ignored SIGINT) and in the main thread. Returns
     the function that puts the old handler back."""
     import signal

@@ -38,9 +38,10 @@ __all__ = ["CHUNK_FRAMES", "RUN_FORMAT_VERSION", "TABLES", "load_run", "radar_ro
 
 
 #: Set by the CLI's Ctrl-C handler (twin.cli.main) before it raises KeyboardInterrupt. The
-#: loop checks it every frame: an interrupt that reached Python inside compiled code and
-#: was cleared there (a Ctrl-C seen lost, the run going on, under a loaded 2-core test
-#: run) still stops the run at the next frame.
+#: loop checks it every frame, so a Ctrl-C whose exception did not get out stops the run
+#: at the next frame all the same: numba's dispatcher turns one raised inside a kernel
+#: into a SystemError (twin.cli._interrupted), which a suite records as a failed case
+#: and goes on.
 INTERRUPTED = threading.Event()
 
 
