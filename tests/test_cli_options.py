@@ -8,16 +8,13 @@ import json
 import pytest
 import tomli_w
 
+from test_exit_codes import SMALL as EXIT_SMALL
 from twin import cli
 from twin.scenario import ScenarioError, load, with_overrides
 from twin.suite import scenario_files, select
 
-SMALL = {
-    "name": "small", "seed": 1, "duration_s": 3.0,
-    "tunnel": {"preset": "straight"},
-    "radar": {"placement": "entrance"},
-    "traffic": {"vehicle": [{"vclass": "car", "lane": 0, "speed_mps": 15.0,
-                             "depart_station_m": 60.0}]},
+#: test_exit_codes' small scenario (one car, 3 s), with three methods and bounds
+SMALL = EXIT_SMALL | {
     "detector": {"methods": ["raw", "ghost_removal", "mmtunnel"]},
     "expect": {"f1_min": {"raw": 0.0, "mmtunnel": 0.0},
                "f1_order": ["mmtunnel", "raw"]},
