@@ -438,7 +438,7 @@ class Plus:
             height_sigma_m / meas_noise_m)^2), S the lateral shift per metre of
             scatterer height of its sector; off: 0 beside direct points, 1 alone.
         height_sigma_m: spread of the scatterers' heights about H_car, m. Assumed 1 m:
-            the per-face templates' centres run 0.05-1.40 m on cars and up to 4 m on
+            the per-face templates' centres run 0.05-1.45 m on cars and to 3.90 m on
             trucks (radar_model.vehicles, README "Vehicle templates").
         ghost_gate: a ghost-only cluster updates a track only within d_max (Eq. 16's
             gate) of its prediction and starts one only beyond d_max of every track.
