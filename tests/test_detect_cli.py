@@ -307,6 +307,8 @@ BAD = {
                        "--radar r.toml: not valid TOML"),
     "radar_not_a_table": ({"r.toml": "radar = 5\n"}, {"radar": "r.toml"},
                           "radar must be a table, got 5"),
+    "radar_without_yaw": ({"r.toml": "x = 500.0\ny = 0.0\nz = 5.1\n"}, {"radar": "r.toml"},
+                          "--radar r.toml: yaw is required"),
     "params_missing": ({}, {"params": "nope.toml"}, "--params nope.toml: file not found"),
     "params_folder": ({"a.toml": None}, {"params": "a.toml"}, "--params a.toml is a folder"),
     "params_binary": ({"a.toml": b"\x00\xff\x10"}, {"params": "a.toml"}, "not UTF-8 text"),

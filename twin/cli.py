@@ -210,6 +210,12 @@ def cmd_detect(args: argparse.Namespace) -> int:
                            f"{', '.join(PARAMS_TABLES)}")
         algo_tbl = table_of("--params", args.params, "algorithm")
         plus_tbl = table_of("--params", args.params, "plus")
+    if "yaw" not in radar_tbl:
+        # a default of 0 would be silently wrong for every radar not looking along +x
+        # (an exit radar looks back along the road: yaw = pi)
+        raise fail(f"--radar {args.radar}: yaw is required (rad, counter-clockwise from +x; "
+                   f"0 looks along +x, into the tunnel from the entrance; an exit radar "
+                   f"looking back has pi)")
     try:
         radar = DetectorRadar.from_dict(radar_tbl)
         params = DetectorParams(tunnel, radar, Algorithm.from_dict(algo_tbl),
