@@ -263,3 +263,38 @@ def curve_tangents(model: TunnelModel, radar: DetectorRadar, gx, gy, d_reflect,
     m_s = cubic_slope(a, xs)
     b_s = cubic(a, xs) - m_s * xs                                # Eq. 24
     return m_s, b_s, np.abs(step) < NEWTON_CONVERGED_M
+
+
+def curve_candidates(model: TunnelModel, radar: DetectorRadar, algo: Algorithm, gx, gy, seg,
+                     n_g, heights=None):
+    """Appendix A's candidates: per ghost and sector of its side, the tangent at S
+    (Newton on Eq. 23, :func:`curve_tangents`, with the sector chord midpoint's lateral
+    offset as the reflection distance), then Eq. 5-13 along that tangent, each (ghost,
+    sector) pair keeping only its own sector's candidate. ``heights`` (optional array):
+    every pair at each of these H_car (default the Algorithm's alone).
+
+    Returns:
+        idx_ghost, sector, tx, ty, l_path (K,) as :func:`candidates`, and the height
+        of each (K,).
+    """
+    half = int(math.ceil(model.n_sectors / 2))
+    G = len(gx)
+    h = np.array([algo.h_car_m] if heights is None else heights, dtype=float)
+    if G == 0:
+        z = np.zeros(0)
+        return np.zeros(0, int), np.zeros(0, int), z, z, z, z
+    sector_mid_l = 0.5 * (model.vertex_l[:-1] + model.vertex_l[1:])
+    side = np.where(n_g >= 0, 1.0, -1.0)
+    g2 = np.repeat(np.arange(G), half)
+    s2 = np.tile(np.arange(1, half + 1), G)
+    m_s, b_s, conv = curve_tangents(model, radar, gx[g2], gy[g2], sector_mid_l[s2 - 1],
+                                    side[g2])
+    # Eq. 9 with the tangent's (m_s, b_s): signed distance to the local centerline
+    n_t = (gy[g2] - (m_s * gx[g2] + b_s)) / np.sqrt(1 + m_s * m_s)
+    r3 = np.repeat(np.arange(len(g2)), len(h))          # every pair at every height
+    h3 = np.tile(h, len(g2))
+    ig, sec, _, tx, ty, lp = candidates(model, radar, algo, gx[g2[r3]], gy[g2[r3]],
+                                        seg[g2[r3]], n_t[r3],
+                                        tangent=(m_s[r3], b_s[r3], n_t[r3]), h_car=h3)
+    own = (sec == s2[r3[ig]]) & conv[r3[ig]]
+    return g2[r3[ig[own]]], sec[own], tx[own], ty[own], lp[own], h3[ig[own]]

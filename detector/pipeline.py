@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .clustering import cluster_centres, dbscan, scaled_features
-from .correction import (candidates, curve_tangents, distance_choice, distance_pick,
+from .correction import (candidates, curve_candidates, distance_choice, distance_pick,
                          label_ghosts, path_loss_choice, select)
 from .model import TunnelModel, build_model
 from .params import NAME_HINT_CUTOFF, DetectorParams, nearest_name
@@ -104,10 +104,6 @@ class Detector:
         # Algorithm.centre = "direct": corrected ghosts place a cluster only when it has
         # no direct point (raw uses its ghosts uncorrected, as measured points)
         self._direct_first = a.centre == "direct" and method != "raw"
-        # the curve model's reflection distance per sector: the lateral offset of the
-        # sector chord's midpoint in top view
-        m = self.model
-        self._sector_mid_l = 0.5 * (m.vertex_l[:-1] + m.vertex_l[1:])
 
     def process(self, points: np.ndarray, t: float) -> FrameResult:
         """One frame: points (n, 3) x, y (tunnel frame, m), v_d (m/s); t in s,
@@ -295,26 +291,10 @@ class Detector:
 
     def _curve_candidates(self, gx, gy, seg, lat):
         """Appendix A: per ghost and sector of its side, the tangent at S (Newton on
-        Eq. 23), then Eq. 5-13 along that tangent."""
-        m = self.model
-        half = int(math.ceil(m.n_sectors / 2))
-        G = len(gx)
-        if G == 0:
-            z = np.zeros(0)
-            return np.zeros(0, int), z, z, z
-        side = np.where(lat >= 0, 1.0, -1.0)
-        gi = np.repeat(np.arange(G), half)
-        sec = np.tile(np.arange(1, half + 1), G)
-        d = self._sector_mid_l[sec - 1]
-        m_s, b_s, conv = curve_tangents(m, self.params.radar, gx[gi], gy[gi], d, side[gi])
-        # Eq. 9 with the tangent's (m_s, b_s): signed distance to the local centerline
-        n_g = (gy[gi] - (m_s * gx[gi] + b_s)) / np.sqrt(1 + m_s * m_s)
-        ig, sec_c, _, tx, ty, lp = candidates(m, self.params.radar, self.params.algorithm,
-                                              gx[gi], gy[gi], seg[gi], n_g,
-                                              tangent=(m_s, b_s, n_g))
-        # keep, per (ghost, sector) pair, only the candidate of its own sector
-        own = (sec_c == sec[ig]) & conv[ig]
-        return gi[ig[own]], tx[own], ty[own], lp[own]
+        Eq. 23), then Eq. 5-13 along that tangent (:func:`correction.curve_candidates`)."""
+        ig, _, tx, ty, lp, _ = curve_candidates(self.model, self.params.radar,
+                                                self.params.algorithm, gx, gy, seg, lat)
+        return ig, tx, ty, lp
 
 
 def make(method: str, params: DetectorParams | None = None):

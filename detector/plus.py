@@ -52,7 +52,7 @@ import math
 import numpy as np
 
 from .clustering import dbscan, scaled_features
-from .correction import _first_per_ghost, candidates, curve_tangents, label_ghosts
+from .correction import _first_per_ghost, candidates, curve_candidates, label_ghosts
 from .params import DetectorParams
 from .tracking import TRACK_DTYPE, Tracker, tracks_of
 
@@ -197,8 +197,6 @@ class PlusDetector:
         self._t: float | None = None
         self._previous = np.zeros((0, 2))      # the previous frame's reported tracks
         m = self.model
-        # Appendix A's reflection distance per sector: its chord midpoint's lateral offset
-        self._sector_mid_l = 0.5 * (m.vertex_l[:-1] + m.vertex_l[1:])
         self._heights = np.array([a.h_car_m] + [h for h in p.heights_m if h != a.h_car_m])
         half = int(math.ceil(m.n_sectors / 2))
         # per sector (index 0 unused): lateral shift per metre of height, and the weight
@@ -372,21 +370,8 @@ class PlusDetector:
         else:
             # Appendix A: per (ghost, sector of its side) the tangent at S (Eq. 19-24),
             # then Eq. 5-13 along it, each sector keeping only its own candidate
-            half = int(math.ceil(m.n_sectors / 2))
-            side = np.where(lat >= 0, 1.0, -1.0)
-            g2 = np.repeat(np.arange(G), half)
-            s2 = np.tile(np.arange(1, half + 1), G)
-            m_s, b_s, conv = curve_tangents(m, self.params.radar, gx[g2], gy[g2],
-                                            self._sector_mid_l[s2 - 1], side[g2])
-            n_g = (gy[g2] - (m_s * gx[g2] + b_s)) / np.sqrt(1 + m_s * m_s)   # Eq. 9
-            r3 = np.repeat(np.arange(len(g2)), H)
-            h3 = np.tile(self._heights, len(g2))
-            ig, sec, _, tx, ty, lp = candidates(
-                m, self.params.radar, a, gx[g2[r3]], gy[g2[r3]], seg[g2[r3]], n_g[r3],
-                tangent=(m_s[r3], b_s[r3], n_g[r3]), h_car=h3)
-            own = (sec == s2[r3[ig]]) & conv[r3[ig]]
-            ig, sec, tx, ty, lp = ig[own], sec[own], tx[own], ty[own], lp[own]
-            ig_g, hh = g2[r3[ig]], h3[ig]
+            ig_g, sec, tx, ty, lp, hh = curve_candidates(m, self.params.radar, a, gx, gy,
+                                                         seg, lat, self._heights)
         order = np.argsort(ig_g, kind="stable")
         return (ig_g[order], sec[order], tx[order], ty[order], lp[order],
                 hh[order] == a.h_car_m)
