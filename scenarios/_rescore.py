@@ -35,7 +35,7 @@ sys.path.insert(0, str(HERE.parent))
 
 from radar_model import POINT_DTYPE  # noqa: E402
 from twin.bridge import detector_params  # noqa: E402
-from twin.detect import _frame_bounds, method_tables  # noqa: E402
+from twin.detect import _frame_bounds, detections_table, method_tables  # noqa: E402
 from twin.oracle import ORACLES, Oracle  # noqa: E402
 from twin.rundir import Region  # noqa: E402
 from twin.scenario import load  # noqa: E402
@@ -66,19 +66,14 @@ def _oracle_detections(points: pd.DataFrame, params, name: str, region: Region, 
         if c in points:
             truth[c] = points[c].to_numpy()
     xyz = points[["x", "y", "v_d"]].to_numpy(dtype=float)
-    rows = []
+    tracks, per_frame = [], []
     for f in range(len(frame_of)):
         a, b = int(bounds[f]), int(bounds[f + 1])
         tr = orc.process(xyz[a:b], float(t_of[f]), truth[a:b]).tracks
-        rows.append((np.full(len(tr), frame_of[f]), np.full(len(tr), t_of[f]), tr))
-    fr = np.concatenate([r[0] for r in rows])
-    t = np.concatenate([r[1] for r in rows])
-    tr = np.concatenate([r[2] for r in rows])
-    s = region.road.station(tr["x"], tr["y"])
-    ds, inr = region.at(s)
-    return pd.DataFrame({"method": name, "frame": fr, "t": t,
-                         **{c: tr[c] for c in ("track_id", "x", "y", "vx", "vy")},
-                         "s": s, "ds": ds, "in_region": inr})
+        tracks.append(tr)
+        per_frame.append(len(tr))
+    return detections_table(name, np.concatenate(tracks), np.array(per_frame), frame_of, t_of,
+                            region)
 
 
 def rescore(run_dir: Path, methods, plus: dict | None = None, algo_set: dict | None = None

@@ -177,16 +177,24 @@ def method_tables(points: pd.DataFrame, params: DetectorParams, method: str, reg
         n_tracks.append(res.n_tracks)
         yield "corrections", corr, int(res.dropped.sum())
     tr = np.concatenate(tracks) if tracks else np.zeros(0, detector.TRACK_DTYPE)
-    if len(tr) == 0:
-        yield "detections", _empty("detections"), 0
-        return
-    per_frame = np.concatenate(n_tracks)
-    s = region.road.station(tr["x"], tr["y"])
+    per_frame = np.concatenate(n_tracks) if n_tracks else np.zeros(0, np.int64)
+    yield "detections", detections_table(method, tr, per_frame, frame_of, t_of, region), 0
+
+
+def detections_table(method: str, tracks: np.ndarray, per_frame, frame_of, t_of,
+                     region: Region) -> pd.DataFrame:
+    """detections.parquet's rows of one method: ``tracks`` (TRACK_DTYPE, every frame's
+    one after the other, ``per_frame`` of them in frame ``frame_of`` at ``t_of``), their
+    stations s computed on all at once, ds and in_region by the twin's rule."""
+    if len(tracks) == 0:
+        return _empty("detections")
+    s = region.road.station(tracks["x"], tracks["y"])
     ds, inr = region.at(s)
-    yield "detections", pd.DataFrame({
+    return pd.DataFrame({
         "method": method, "frame": np.repeat(frame_of, per_frame),
-        "t": np.repeat(t_of, per_frame), **{c: tr[c] for c in ("track_id", "x", "y", "vx", "vy")},
-        "s": s, "ds": ds, "in_region": inr}), 0
+        "t": np.repeat(t_of, per_frame),
+        **{c: tracks[c] for c in ("track_id", "x", "y", "vx", "vy")},
+        "s": s, "ds": ds, "in_region": inr})
 
 
 def _check_out(out: Path) -> None:
