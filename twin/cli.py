@@ -208,8 +208,11 @@ def cmd_detect(args: argparse.Namespace) -> int:
                 raise fail(f"--params {args.params}: unknown table [{key}]"
                            f"{nearest_name(key, PARAMS_TABLES)}; allowed: "
                            f"{', '.join(PARAMS_TABLES)}")
-        algo_tbl = table_of("--params", args.params, "algorithm")
-        plus_tbl = table_of("--params", args.params, "plus")
+        for key in PARAMS_TABLES:
+            if not isinstance(data.get(key, {}), dict):
+                raise fail(f"--params {args.params}: {key} must be a table, got "
+                           f"{data[key]!r}")
+        algo_tbl, plus_tbl = data.get("algorithm", {}), data.get("plus", {})
     if "yaw" not in radar_tbl:
         # a default of 0 would be silently wrong for every radar not looking along +x
         # (an exit radar looks back along the road: yaw = pi)
@@ -334,8 +337,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     (out / "methods.txt").write_text(table + "\n")
     method_bars(out, summary)
     if args.json:
-        keys = ("precision", "recall", "f1", "occluded_recall", "mota", "idf1",
-                "spatial_lag_m", "tp", "fp", "fn")
+        from twin.sweep import METRICS     # what a sweep records of every method
+
+        keys = METRICS + ("tp", "fp", "fn")
         print(json.dumps({"scenario": scn.name, "run_directory": str(out),
                           "frames": summary["frames"],
                           "methods": {m: {k: v.get(k) for k in keys}
