@@ -200,6 +200,73 @@ def edge_speed_limit(events, posted_mps: float, edge: str, t: float) -> float:
     return posted_mps if want == math.inf else want
 
 
+def event_changes(events, posted_mps: float, n_steps: int,
+                  step_s: float = DEPART_STEP_S) -> list[tuple[int, str, str, object]]:
+    """Every change the speed and lane events make, in step order: (k, "speed", edge,
+    limit m/s) and (k, "closed", lane id, bool), where step k starts at t = k * step_s.
+
+    The one schedule of the congestion events: the live run applies it through
+    libsumo before each step (:class:`~sumo_networks.simulation.Simulation`) and a run
+    directory's ``events.add.xml`` holds it as SUMO variable speed signs and
+    rerouters (:func:`events_additional_xml`), so ``sumo -c run.sumocfg`` replays the
+    same traffic. At step 0 every edge and lane an event names is set once (the limit
+    then in force, the lane open or closed); later only the changes."""
+    edges = list(dict.fromkeys(e.edge for e in events
+                               if isinstance(e, (SpeedLimit, StopAndGo))))
+    lanes = list(dict.fromkeys(f"{e.edge}_{e.lane}" for e in events
+                               if isinstance(e, LaneClosure)))
+    closures = [(f"{e.edge}_{e.lane}", e) for e in events if isinstance(e, LaneClosure)]
+    state: dict[tuple[str, str], object] = {}
+    out: list[tuple[int, str, str, object]] = []
+    for k in range(n_steps):
+        t = round(k * step_s, 9)        # the time Simulation.step has reached (same rounding)
+        for edge in edges:
+            want = edge_speed_limit(events, posted_mps, edge, t)
+            if state.get(("speed", edge)) != want:
+                state[("speed", edge)] = want
+                out.append((k, "speed", edge, want))
+        for lid in lanes:
+            closed = any(e.begin_s <= t < e.end_s for i, e in closures if i == lid)
+            if state.get(("closed", lid)) != closed:
+                state[("closed", lid)] = closed
+                out.append((k, "closed", lid, closed))
+    return out
+
+
+def events_additional_xml(changes, lanes_of_edge: dict[str, list[str]], step_s: float,
+                          end_s: float) -> str:
+    """A SUMO additional file holding :func:`event_changes`: one variableSpeedSign per
+    edge (its lanes, one step per change) and one rerouter per closed lane (a
+    closingLaneReroute disallowing all classes over each closed interval), times on
+    the step grid. ``end_s``: when an interval still open at the end closes."""
+    lines = ["<additional>"]
+    speeds: dict[str, list[tuple[float, float]]] = {}
+    closed: dict[str, list[list[float]]] = {}
+    for k, kind, target, value in changes:
+        t = round(k * step_s, 9)
+        if kind == "speed":
+            speeds.setdefault(target, []).append((t, value))
+        elif value:
+            closed.setdefault(target, []).append([t, end_s])
+        elif closed.get(target):
+            closed[target][-1][1] = t
+    for edge, steps in speeds.items():
+        lanes = " ".join(lanes_of_edge[edge])
+        lines.append(f'    <variableSpeedSign id="vss_{edge}" lanes="{lanes}">')
+        lines += [f'        <step time="{_xml_num(t)}" speed="{_xml_num(v)}"/>' for t, v in steps]
+        lines.append("    </variableSpeedSign>")
+    for lid, spans in closed.items():
+        edge = lid.rsplit("_", 1)[0]
+        lines.append(f'    <rerouter id="close_{lid}" edges="{edge}">')
+        for t0, t1 in spans:
+            lines.append(f'        <interval begin="{_xml_num(t0)}" end="{_xml_num(t1)}">')
+            lines.append(f'            <closingLaneReroute id="{lid}" disallow="all"/>')
+            lines.append("        </interval>")
+        lines.append("    </rerouter>")
+    lines.append("</additional>")
+    return "\n".join(lines) + "\n"
+
+
 @dataclass(frozen=True)
 class Incident:
     """A stopped vehicle: a ``vclass`` vehicle inserted at station ``s_m`` of the

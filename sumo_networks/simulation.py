@@ -13,6 +13,7 @@ import math
 import os
 import re
 import shutil
+import subprocess
 import tempfile
 from pathlib import Path
 
@@ -21,8 +22,8 @@ import numpy as np
 from libsumo import constants as tc
 
 from . import geometry
-from .demand import DEPART_STEP_S, Demand, Incident, LaneClosure, edge_speed_limit
-from .network import Network, sumo_home
+from .demand import DEPART_STEP_S, Demand, Incident, event_changes, events_additional_xml
+from .network import Network, sumo_binary, sumo_home
 from .vtypes import VEHICLE_CLASSES
 
 #: One row per vehicle per step. Box centre x, y in the tunnel frame (m), heading in
@@ -37,6 +38,12 @@ VEHICLE_STATE_DTYPE = np.dtype([
 ])
 
 STEP_LENGTH_S = DEPART_STEP_S      # 0.1 s (sumo_networks.demand)
+
+#: the files of a saved run (Simulation(save_dir=...)): SUMO's inputs, the config that
+#: replays them (``sumo -c run.sumocfg``) and SUMO's own FCD output of the run
+NET_FILE, ROUTES_FILE, EVENTS_FILE = "network.net.xml", "routes.rou.xml", "events.add.xml"
+CONFIG_FILE, FCD_FILE = "run.sumocfg", "fcd.xml.gz"
+SUMO_FILES = (NET_FILE, ROUTES_FILE, EVENTS_FILE, CONFIG_FILE, FCD_FILE)
 
 _WARNING_PATTERNS = {
     "teleports": re.compile(r"Teleporting vehicle", re.I),
@@ -97,7 +104,7 @@ class Simulation:
 
     def __init__(self, network: Network, demand: Demand, seed: int, duration_s: float,
                  step_length: float = STEP_LENGTH_S, reader: str = "getters",
-                 lane_change_duration_s: float | None = None):
+                 lane_change_duration_s: float | None = None, save_dir: Path | None = None):
         if not (isinstance(seed, int) and 0 <= seed < 2**31):
             raise ValueError(f"seed must be an integer in [0, 2^31), got {seed!r}")
         if not (math.isfinite(duration_s) and duration_s > 0):
@@ -116,6 +123,8 @@ class Simulation:
         self.network, self.demand, self.seed = network, demand, seed
         self.duration_s, self.step_length, self.reader = float(duration_s), step_length, reader
         self.spec = network.spec
+        # a run directory's sumo/ folder: SUMO's inputs, the .sumocfg and its FCD output
+        self.save_dir = None if save_dir is None else Path(save_dir)
         self._workdir: Path | None = None
         self._started = False
         self.time = 0.0
@@ -126,7 +135,11 @@ class Simulation:
         self._departed_ids: set[str] = set()
         self._final_pending: tuple[str, ...] = ()
         self._log_text = ""
-        self._speed_state: dict[str, float | None] = {}
+        # the congestion events' changes, step by step, up to SUMO's --end: SUMO applies
+        # them from the additional file (variable speed signs, lane-closing rerouters)
+        n_steps = int(math.ceil((self.duration_s + 1.0) / step_length - 1e-9)) + 1
+        self._changes = event_changes(demand.events, network.spec.speed_limit_mps, n_steps,
+                                      step_length)
         # every scheduled insertion (flows, scripted, incidents), to compare with what ran
         self._scheduled = np.sort(np.array(
             [d for d, _, _ in demand.insertions(self.duration_s, seed)]
@@ -144,22 +157,15 @@ class Simulation:
                 "only one per process: close() it first, or run simulations in separate "
                 "processes (a process pool)")
         self._workdir = Path(tempfile.mkdtemp(prefix="tunnel-twin-sumo-"))
-        routes = self._workdir / "routes.rou.xml"
-        routes.write_text(self.demand.routes_xml(self.spec, self.duration_s, self.seed))
         self._errlog = self._workdir / "sumo-errors.log"
-        args = [
-            "sumo", "-n", str(self.network.net_file), "-r", str(routes),
-            "--step-length", repr(self.step_length), "--seed", str(self.seed),
-            "--begin", "0", "--end", repr(self.duration_s + 1.0),
-            "--no-step-log", "true", "--duration-log.disable", "true",
-            "--error-log", str(self._errlog),
-            "--collision.action", "warn", "--collision.mingap-factor", "0",
-            "--time-to-teleport", "600",
-        ]
-        if self.lane_change_duration_s > 0:      # SUMO's simple continuous lane change
-            args += ["--lanechange.duration", repr(self.lane_change_duration_s)]
-        os.environ.setdefault("SUMO_HOME", str(sumo_home()))
         try:
+            files = self.write_inputs(self.save_dir or self._workdir)
+            args = ["sumo", *self.options(files)]
+            if self.save_dir is not None:
+                self._save_configuration(args, files)
+                args += ["--fcd-output", str(self.save_dir / FCD_FILE)]
+            args += ["--error-log", str(self._errlog)]
+            os.environ.setdefault("SUMO_HOME", str(sumo_home()))
             libsumo.start(args)
         except Exception as exc:  # libsumo raises its own TraCIException/FatalTraCIError
             if libsumo.simulation.isLoaded():   # a failed load stays loaded: close it, or
@@ -170,6 +176,55 @@ class Simulation:
         Simulation._active = self
         self._started = True
         return self
+
+    def write_inputs(self, folder: Path) -> dict[str, Path]:
+        """SUMO's input files of this run in ``folder``: the route file, the additional
+        file of the congestion events (variable speed signs, lane closures) and, when
+        the folder is not the network's own, a copy of the network."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        files = {"net": self.network.net_file, "routes": folder / ROUTES_FILE,
+                 "additional": folder / EVENTS_FILE}
+        files["routes"].write_text(self.demand.routes_xml(self.spec, self.duration_s, self.seed))
+        lanes = {e: [f"{e}_{i}" for i in range(n)] for e, n in self._lanes_per_edge().items()}
+        files["additional"].write_text(events_additional_xml(
+            self._changes, lanes, self.step_length, self.duration_s + 1.0))
+        if self.save_dir is not None:
+            files["net"] = folder / NET_FILE
+            shutil.copyfile(self.network.net_file, files["net"])
+        return files
+
+    def options(self, files: dict[str, Path]) -> list[str]:
+        """SUMO's options of this run (without the binary's name): the ones saved in a
+        run directory's .sumocfg, so ``sumo -c`` on it replays the same traffic."""
+        args = [
+            "-n", str(files["net"]), "-r", str(files["routes"]),
+            "--step-length", repr(self.step_length), "--seed", str(self.seed),
+            "--begin", "0", "--end", repr(self.duration_s + 1.0),
+            "--no-step-log", "true", "--duration-log.disable", "true",
+            "--collision.action", "warn", "--collision.mingap-factor", "0",
+            "--time-to-teleport", "600",
+            "-a", str(files["additional"]),     # the congestion events (event_changes)
+        ]
+        if self.lane_change_duration_s > 0:      # SUMO's simple continuous lane change
+            args += ["--lanechange.duration", repr(self.lane_change_duration_s)]
+        return args
+
+    def _save_configuration(self, args: list[str], files: dict[str, Path]) -> None:
+        """SUMO writes the .sumocfg itself (--save-configuration), paths relative to it."""
+        cfg = Path(files["routes"]).parent / CONFIG_FILE
+        cmd = [str(sumo_binary("sumo")), *args[1:], "--save-configuration", str(cfg),
+               "--save-configuration.relative", "true"]
+        res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if res.returncode != 0 or not cfg.exists():
+            raise SimulationError(f"sumo could not save its configuration: "
+                                  f"{(res.stderr or res.stdout).strip()}")
+
+    def _lanes_per_edge(self) -> dict[str, int]:
+        import sumolib
+
+        net = sumolib.net.readNet(str(self.network.net_file))
+        return {e.getID(): e.getLaneNumber() for e in net.getEdges()}
 
     def close(self) -> None:
         """Close SUMO. Its message log is read after closing: SUMO flushes it only
@@ -203,7 +258,6 @@ class Simulation:
         """Advance one step; the states of all vehicles on the road after it."""
         if not self._started:
             raise SimulationError("simulation not started (use 'with Simulation(...) as sim')")
-        self._apply_events(self.time)
         sim = libsumo.simulation
         libsumo.simulationStep()
         self.time = round(self.time + self.step_length, 9)
@@ -290,26 +344,6 @@ class Simulation:
         out["x"], out["y"] = front_to_center(xf, yf, heading, out["length"])
         out["s"], out["n"] = geometry.tunnel_to_road(self.spec, out["x"], out["y"])
         return out
-
-    # -- congestion events -----------------------------------------------------------
-
-    def _apply_events(self, t: float) -> None:
-        """Set edge speed limits and lane permissions for the step starting at t."""
-        closed: dict[str, bool] = {}
-        for e in self.demand.events:
-            if isinstance(e, LaneClosure):
-                lid = f"{e.edge}_{e.lane}"
-                closed[lid] = closed.get(lid, False) or e.begin_s <= t < e.end_s
-        for edge in {e.edge for e in self.demand.events if not isinstance(e, Incident)}:
-            want = edge_speed_limit(self.demand.events, self.spec.speed_limit_mps, edge, t)
-            if self._speed_state.get(edge) != want:
-                libsumo.edge.setMaxSpeed(edge, want)
-                self._speed_state[edge] = want
-        for lid, is_closed in closed.items():
-            key = "closed:" + lid
-            if self._speed_state.get(key) != is_closed:
-                libsumo.lane.setDisallowed(lid, ["all"] if is_closed else [])
-                self._speed_state[key] = is_closed
 
     # -- statistics --------------------------------------------------------------------
 

@@ -50,10 +50,24 @@ def traffic(spec, n=12, seed=0):
                     for i in range(n)))
 
 
+def _digest(path: Path) -> str:
+    """sha256 of a file, or of a folder's files (names and contents, sorted)."""
+    if path.is_dir():
+        h = hashlib.sha256()
+        for p in sorted(path.rglob("*")):
+            if p.is_file():
+                h.update(str(p.relative_to(path)).encode() + b"\0" + p.read_bytes())
+        return h.hexdigest()
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def digests(folder: Path) -> dict[str, str]:
-    """sha256 of every file directly in ``folder`` (staging folders are not files)."""
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.iterdir()) if p.is_file()}
+    """sha256 of every file directly in ``folder`` and of every folder in it (a run's
+    sumo/), staging folders (``.writing-*``) left out."""
+    from twin.rundir import STAGING_PREFIX
+
+    return {p.name: _digest(p) for p in sorted(folder.iterdir())
+            if not p.name.startswith(STAGING_PREFIX)}
 
 
 def assert_lands_atomically(monkeypatch, tmp_path, write_old, write_new, files, load=None):
@@ -78,7 +92,7 @@ def assert_lands_atomically(monkeypatch, tmp_path, write_old, write_new, files, 
                 renames.append(Path(dst).name)
                 if len(renames) == k:
                     raise OSError(f"killed before rename {k}")
-                moved[Path(dst).name] = hashlib.sha256(Path(src).read_bytes()).hexdigest()
+                moved[Path(dst).name] = _digest(Path(src))
             real(src, dst)
 
         monkeypatch.setattr(rundir.os, "replace", replace)
@@ -90,7 +104,8 @@ def assert_lands_atomically(monkeypatch, tmp_path, write_old, write_new, files, 
             killed = True
         finally:
             monkeypatch.setattr(rundir.os, "replace", real)
-        assert [p.name for p in out.iterdir() if not p.is_file()] == []   # no staging left
+        assert [p.name for p in out.iterdir()              # no staging left
+                if p.name.startswith(rundir.STAGING_PREFIX)] == []
         now = digests(out)
         whose = {f: "old" if h == old.get(f) else "new" if h == moved.get(f) else "?"
                  for f, h in now.items()}

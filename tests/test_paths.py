@@ -287,7 +287,8 @@ def test_run_force_lands_atomically(tmp_path, scenario, monkeypatch, capsys):
     monkeypatch.setenv(cli.DEBUG_ENV, "1")      # the injected kill propagates as itself
     assert_lands_atomically(monkeypatch, tmp_path, lambda d: _run(scenario, d),
                             lambda d: _run(scenario, d, "--force", seed=2),
-                            ["summary.json", *(f"{n}.parquet" for n in TABLES)], load_run)
+                            ["summary.json", "sumo", *(f"{n}.parquet" for n in TABLES)],
+                            load_run)
 
 
 def test_compare_reruns_into_its_folder_and_says_so(tmp_path, scenario, capsys):

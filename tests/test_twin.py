@@ -201,7 +201,8 @@ def test_landing_is_atomic_at_every_rename(tmp_path, monkeypatch):
     a = from_dict(SMALL | {"name": "a", "duration_s": 4.0})
     b = from_dict(SMALL | {"name": "b", "duration_s": 5.0, "seed": 2})
     assert_lands_atomically(monkeypatch, tmp_path, lambda d: run(a, d), lambda d: run(b, d),
-                            ["summary.json", *(f"{n}.parquet" for n in TABLES)], load_run)
+                            ["summary.json", "sumo", *(f"{n}.parquet" for n in TABLES)],
+                            load_run)
 
 
 @pytest.mark.parametrize("where", ["writer", "loop"])

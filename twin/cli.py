@@ -3,7 +3,8 @@
 Subcommands: ``demo`` (build the three presets and run 60 s of traffic in each),
 ``presets`` (the tunnel presets as TOML), ``network`` (build a preset's or a TOML
 file's SUMO network and print its path), ``run`` (a scenario's run directory),
-``compare`` (run a scenario and print the method table), ``budget`` (the
+``compare`` (run a scenario and print the method table), ``gui`` (sumo-gui on a run
+directory's SUMO files), ``budget`` (the
 headroom of ghost correction: truth-assisted oracles per stage), ``suite`` (every scenario
 of a folder against its [expect] bounds), ``plot`` (PNGs and a replay of a run
 directory), ``sweep`` and ``report`` (what-if sweeps and their tables with
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -307,9 +309,20 @@ def _check_folder(cmd: str, out: Path) -> None:
         raise SystemExit(f"tunnel-twin {cmd}: {exc}") from None
 
 
+def _gui_error(cmd: str, exc) -> SystemExit:
+    return SystemExit(f"tunnel-twin {cmd}: {exc}")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
+    from twin.sumo_gui import GuiError, check_display, open_gui
+
     scn = _load_scenario(args.scenario, args)
     _check_out("run", Path(args.out), args.force)     # before any network is built
+    if args.gui:
+        try:
+            check_display()                           # before the run, not after it
+        except GuiError as exc:
+            raise _gui_error("run", exc) from None
     summary = _run_checked("run", scn, Path(args.out), args.quiet)
     if args.plots:
         from twin.plots import plot_run
@@ -317,7 +330,35 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(_table(summary))
         print(f"\nrun directory: {args.out}")
+    if args.gui:
+        try:
+            return open_gui(Path(args.out))
+        except GuiError as exc:
+            raise _gui_error("run", exc) from None
     return 0
+
+
+#: the screenshot formats sumo-gui writes by the file's extension
+SHOT_TYPES = (".png", ".jpg", ".svg")
+
+
+def cmd_gui(args: argparse.Namespace) -> int:
+    from twin.sumo_gui import GuiError, open_gui, sumo_folder
+
+    try:
+        sumo_folder(Path(args.run_dir))
+        if args.at is not None and args.snapshot is None:
+            raise GuiError("--at needs --snapshot (the time of the screenshot, s)")
+        if args.at is not None and not (math.isfinite(args.at) and args.at >= 0):
+            raise GuiError(f"--at must be a time >= 0 s, got {args.at:g}")
+        if args.snapshot is not None and Path(args.snapshot).suffix.lower() not in SHOT_TYPES:
+            raise GuiError(f"--snapshot {args.snapshot}: allowed file types "
+                           f"{', '.join(SHOT_TYPES)} (sumo-gui's screenshot formats)")
+        if args.snapshot is not None:
+            _check_folder("gui", Path(args.snapshot).parent)
+        return open_gui(Path(args.run_dir), snapshot=args.snapshot, at_s=args.at)
+    except GuiError as exc:
+        raise _gui_error("gui", exc) from None
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -485,11 +526,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="the scenario's TOML file")
     r.add_argument("--out", required=True, help="the run directory to write")
     r.add_argument("--plots", action="store_true", help="also write the plots and the replay")
+    r.add_argument("--gui", action="store_true",
+                   help="then open sumo-gui on the run's sumo/run.sumocfg (needs a display)")
     r.add_argument("--force", action="store_true",
                    help="replace the run already in --out (never other files)")
     _what_if_options(r)
     r.add_argument("--quiet", action="store_true", help="no progress, no method table")
     r.set_defaults(func=cmd_run)
+    g = sub.add_parser("gui", help="sumo-gui on a run directory's sumo/run.sumocfg")
+    g.add_argument("run_dir", help="a run directory written by tunnel-twin run or compare")
+    g.add_argument("--snapshot", help="save the view to this PNG file and quit (for "
+                   "xvfb-run on a machine without a screen)")
+    g.add_argument("--at", type=float, help="simulation time of the --snapshot, s (0)")
+    g.set_defaults(func=cmd_gui)
     c = sub.add_parser("compare", help="run a scenario and print/save the method table")
     c.add_argument("scenario", help="the scenario's TOML file")
     c.add_argument("--out", help="run directory (default runs/NAME)")

@@ -27,10 +27,11 @@ from sumo_networks.simulation import Simulation
 
 from .bridge import detector_params
 from .oracle import ORACLES, Oracle
-from .rundir import (RUN_FORMAT_VERSION, TABLES, BlockWriter, FrameRecord, Region,
+from .rundir import (RUN_FORMAT_VERSION, SUMO_DIR, TABLES, BlockWriter, FrameRecord, Region,
                      block_tables, land, load_run, staging)
 from .scenario import Scenario, load_plugin, plugin_name
 from .scoring import score_method
+from .sumo_gui import write_gui_files
 
 # load_run and TABLES are read from here too (plots, notebooks)
 __all__ = ["CHUNK_FRAMES", "RUN_FORMAT_VERSION", "TABLES", "load_run", "radar_road", "run",
@@ -134,12 +135,15 @@ def radar_road(scn: Scenario):
 CHUNK_FRAMES = 2000
 
 
-def simulate(scn: Scenario, quiet: bool = True, on_chunk=None, chunk_frames: int = CHUNK_FRAMES):
+def simulate(scn: Scenario, quiet: bool = True, on_chunk=None, chunk_frames: int = CHUNK_FRAMES,
+             sumo_dir: Path | None = None):
     """Run the loop. Every frame leaves a :class:`~twin.rundir.FrameRecord`; every
     ``chunk_frames`` frames the block's four tables (truth, points - indexed by their
     row in the whole run -, corrections, detections) are built from the records and
     go to ``on_chunk``, and the records are dropped; without ``on_chunk`` the tables
-    are kept and returned whole. Returns (truth, points, corrections, detections,
+    are kept and returned whole. With ``sumo_dir``, SUMO's files of the run go there
+    (the network, routes, events, a .sumocfg that replays them, SUMO's FCD output).
+    Returns (truth, points, corrections, detections,
     busy, stage, sumo_stats), the tables None when streamed."""
     net = build_network(scn.tunnel)
     radar = Radar(scn.tunnel, scn.radar_spec, scn.radar_pose, seed=scn.radar_seed,
@@ -171,7 +175,8 @@ def simulate(scn: Scenario, quiet: bool = True, on_chunk=None, chunk_frames: int
         records.clear()
 
     bar = Progress(scn.frames, scn.name, quiet)
-    with Simulation(net, scn.demand, seed=scn.seed, duration_s=scn.duration_s) as sim:
+    with Simulation(net, scn.demand, seed=scn.seed, duration_s=scn.duration_s,
+                    save_dir=sumo_dir) as sim:
         for k in range(scn.frames):
             if INTERRUPTED.is_set():
                 raise KeyboardInterrupt
@@ -308,7 +313,8 @@ def run(scn: Scenario, out_dir: str | Path | None = None, quiet: bool = True,
                                                                        _section(scn)))
 
         try:
-            _, _, _, _, busy, stage, stats = simulate(scn, quiet, on_chunk, chunk_frames)
+            _, _, _, _, busy, stage, stats = simulate(scn, quiet, on_chunk, chunk_frames,
+                                                      sumo_dir=tmp / SUMO_DIR)
         finally:
             writer.close()
         # scoring needs only the rows in the sensing region (ghost_in_box was summed
@@ -319,7 +325,8 @@ def run(scn: Scenario, out_dir: str | Path | None = None, quiet: bool = True,
         summary = summarize(scn, truth, None, None, detections, busy, stats, stage,
                             ghost={m: ghost.get(m) for m in busy}, n_points=count["points"],
                             frames=scn.frames)
-        land(tmp, out, TABLES, summary)
+        write_gui_files(scn, tmp / SUMO_DIR)     # the radar and the view, for sumo-gui
+        land(tmp, out, TABLES, summary, folders=(SUMO_DIR,))
     return summary
 
 

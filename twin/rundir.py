@@ -52,7 +52,13 @@ TABLES = ("truth", "points", "corrections", "detections")
 #: twin.plots.plot_run's figures): they belong to the run, so landing a new run
 #: removes the old ones with the old summary.json
 RUN_EXTRAS = ("methods.txt", "methods.png", "bird_eye.png", "f1_range.png", "f1_count.png",
-              "replay.gif")
+              "replay.gif", "replay.rrd")
+
+#: the run's SUMO files, a folder of the run directory landed with its tables: the
+#: network, the routes, the events' additional file, a .sumocfg that replays the same
+#: traffic (``sumo -c sumo/run.sumocfg``) and SUMO's FCD output of the run
+#: (sumo_networks.simulation.SUMO_FILES)
+SUMO_DIR = "sumo"
 
 #: prefix of the staging folders (:func:`staging`); a hard kill may leave one behind
 STAGING_PREFIX = ".writing-"
@@ -401,7 +407,7 @@ def check_out(out: str | Path, force: bool = False) -> bool:
     entries = [e.name for e in out.iterdir() if not e.name.startswith(STAGING_PREFIX)]
     if not entries:
         return False
-    ours = {SUMMARY, *RUN_EXTRAS, *(f"{n}.parquet" for n in TABLES)}
+    ours = {SUMMARY, *RUN_EXTRAS, SUMO_DIR, *(f"{n}.parquet" for n in TABLES)}
     other = sorted(n for n in entries if n not in ours)
     if other:
         shown = ", ".join(other[:3]) + (", ..." if len(other) > 3 else "")
@@ -423,18 +429,24 @@ def check_target(out: Path, names: Sequence[str]) -> None:
                          f"folder")
 
 
-def land(tmp: Path, out: Path, names: Sequence[str], summary: dict) -> None:
-    """Move the finished tables ``names`` from ``tmp`` into ``out``, summary.json last:
-    the old summary.json goes first (with the old run's RUN_EXTRAS, which would
-    otherwise stand beside the new run), then the tables are renamed in one by one,
-    then the new summary. A folder with a summary.json is complete and holds one run."""
+def land(tmp: Path, out: Path, names: Sequence[str], summary: dict,
+         folders: Sequence[str] = ()) -> None:
+    """Move the finished tables ``names`` (and the ``folders``, e.g. :data:`SUMO_DIR`)
+    from ``tmp`` into ``out``, summary.json last: the old summary.json goes first
+    (with the old run's RUN_EXTRAS and its SUMO folder, which would otherwise stand
+    beside the new run), then the tables and folders are renamed in one by one, then
+    the new summary. A folder with a summary.json is complete and holds one run."""
     tmp, out = Path(tmp), Path(out)
     check_target(out, names)
     (tmp / SUMMARY).write_text(json.dumps(summary, indent=2, allow_nan=False))
     for stale in (SUMMARY, *RUN_EXTRAS):
         (out / stale).unlink(missing_ok=True)
+    if (out / SUMO_DIR).is_dir():
+        shutil.rmtree(out / SUMO_DIR)
     for name in names:
         os.replace(tmp / f"{name}.parquet", out / f"{name}.parquet")
+    for folder in folders:
+        os.replace(tmp / folder, out / folder)
     os.replace(tmp / SUMMARY, out / SUMMARY)
 
 
