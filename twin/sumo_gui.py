@@ -65,7 +65,7 @@ def radar_additional_xml(scn) -> str:
     return "\n".join([
         "<additional>",
         f'    <poly id="sensing_region" type="sensing region {near:g}-{far:g} m" '
-        f'color="0,120,255,70" fill="1" layer="-1" shape="{_shape(poly)}"/>',
+        f'color="0,120,255,60" fill="1" layer="1" shape="{_shape(poly)}"/>',
         f'    <poi id="radar" type="radar, height {pose.z:.2f} m, yaw {pose.yaw:.3f} rad" '
         f'color="0,60,255" layer="10" x="{pose.x:.2f}" y="{pose.y:.2f}" width="4" height="4"/>',
         "</additional>", ""])
