@@ -172,3 +172,50 @@ def test_a_run_too_short_to_see_a_vehicle_says_so(tmp_path, capsys):
     assert cli.main(["run", str(p), "--out", str(tmp_path / "o3"), "--duration", "30",
                      "--quiet"]) == 0
     assert "warning" not in capsys.readouterr().err      # vehicles seen: nothing to say
+
+
+def test_suite_workers_runs_scenarios_in_their_own_processes(tmp_path, capsys):
+    """suite --workers 2: the records come back in file order whatever order they finish
+    in, a scenario whose process dies (SIGKILL, as an out-of-memory kill) is its own
+    error, and the other scenarios pass; each line says how many are done and the ETA."""
+    folder = tmp_path / "suite"
+    folder.mkdir()
+    bounds = {"f1_min": {"raw": 0.0, "mmtunnel": 0.0}}
+    good = SMALL | {"name": "a-good", "expect": bounds}
+    killed = SMALL | {"name": "b-killed", "expect": {},
+                      "detector": {"methods": ["raw"], "plugins": ["plugins:KillSelf"]}}
+    also = SMALL | {"name": "c-good", "seed": 4, "expect": bounds}
+    for d in (good, killed, also):
+        write(folder / f"{d['name']}.toml", d)
+    junit = tmp_path / "j.xml"
+    code = cli.main(["suite", str(folder), "--workers", "2", "--junit", str(junit)])
+    out = capsys.readouterr().out
+    assert code == cli.EXIT_CHECKS_FAILED
+    assert "FAILED b-killed" in out and "worker died: SIGKILL" in out
+    assert "ok     a-good" in out and "ok     c-good" in out and "2 passed, 1 failed" in out
+    assert "[3/3]" in out and "ETA" in out
+    import xml.etree.ElementTree as ET
+
+    names = [c.get("name") for c in ET.parse(junit).getroot()]
+    assert names == ["a-good", "b-killed", "c-good"]
+    # the same figures as one at a time, in this process
+    from twin.suite import run_suite
+
+    one = run_suite(folder, pattern="*-good", log=lambda *_: None)
+    two = run_suite(folder, pattern="*-good", log=lambda *_: None, workers=2)
+    def figures(recs):        # every figure but the speed, which is the machine's
+        return [{m: {k: v for k, v in f.items() if k != "frames_per_s"}
+                 for m, f in r["summary"]["methods"].items()} for r in recs]
+
+    assert figures(one) == figures(two) and len(one) == 2
+
+
+@pytest.mark.parametrize("bad", ["0", "-1", "65"])
+def test_suite_workers_must_be_in_range(tmp_path, capsys, bad):
+    folder = tmp_path / "suite"
+    folder.mkdir()
+    write(folder / "a.toml", SMALL)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["suite", str(folder), "--workers", bad])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "--workers must be an integer in 1..64" in err

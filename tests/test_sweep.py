@@ -54,9 +54,20 @@ def _metrics(df):
 
 def test_local_pool_and_dask_give_identical_results(tmp_path):
     spec = load_sweep(sweep_file(tmp_path))
-    local = run_sweep(spec, tmp_path / "local", workers=2, log=lambda *_: None)
-    dask = run_sweep(spec, tmp_path / "dask", workers=2, dask_local=True, log=lambda *_: None)
+    lines = {"local": [], "dask": []}
+    local = run_sweep(spec, tmp_path / "local", workers=2, log=lines["local"].append)
+    dask = run_sweep(spec, tmp_path / "dask", workers=2, dask_local=True,
+                     log=lines["dask"].append)
     assert len(local) == 4 and (local["status"] == "ok").all()
+    # the Dask dashboard's link is printed; every run line but the last
+    # has the ETA
+    link = next(ln for ln in lines["dask"] if ln.startswith("Dask dashboard: "))
+    url = link.split(": ", 1)[1]
+    assert url.startswith("http://127.0.0.1:") and url.endswith("/status")
+    for out in lines.values():
+        runs = [ln for ln in out if ln.startswith("[")]
+        assert len(runs) == 4 and all(", ETA " in ln for ln in runs[:-1])
+        assert ", ETA" not in runs[-1] and runs[-1].startswith("[4/4]")
     pd.testing.assert_frame_equal(_metrics(local), _metrics(dask))
     assert local["f1.mmtunnel"].notna().all()
 

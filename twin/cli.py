@@ -421,7 +421,8 @@ def cmd_suite(args: argparse.Namespace) -> int:
     try:
         records = run_suite(args.folder, junit=args.junit, out_dir=args.out, quiet=args.quiet,
                             log=(lambda *_: None) if args.quiet else print,
-                            pattern=args.pattern, overrides=_overrides(args))
+                            pattern=args.pattern, overrides=_overrides(args),
+                            workers=args.workers)
     except ScenarioError as exc:
         raise SystemExit(f"tunnel-twin suite: {exc}") from None
     bad = [r for r in records if not r["ok"]]
@@ -560,6 +561,8 @@ def build_parser() -> argparse.ArgumentParser:
     su.add_argument("-k", dest="pattern", metavar="PATTERN",
                     help="only the scenarios whose file name (without .toml) matches: a shell "
                          "pattern (cars-*) or, without * ? [, a substring")
+    su.add_argument("--workers", type=int, default=1,
+                    help="scenarios run at a time, each in its own process (1)")
     _what_if_options(su)
     su.add_argument("--quiet", action="store_true", help="no progress, one line per scenario")
     su.set_defaults(func=cmd_suite)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import inspect
 import math
-import sys
 import threading
 import time
 from pathlib import Path
@@ -27,6 +26,7 @@ from sumo_networks.simulation import Simulation
 
 from .bridge import detector_params
 from .oracle import ORACLES, Oracle
+from .progress import Progress
 from .rundir import (RUN_FORMAT_VERSION, SUMO_DIR, TABLES, BlockWriter, FrameRecord, Region,
                      block_tables, land, load_run, staging)
 from .scenario import Scenario, load_plugin, plugin_name
@@ -44,30 +44,6 @@ __all__ = ["CHUNK_FRAMES", "RUN_FORMAT_VERSION", "TABLES", "load_run", "radar_ro
 #: into a SystemError (twin.cli._interrupted), which a suite records as a failed case
 #: and goes on.
 INTERRUPTED = threading.Event()
-
-
-class Progress:
-    """A one-line progress bar on stderr for anything longer than a few seconds."""
-
-    def __init__(self, total: int, label: str, quiet: bool = False):
-        self.total, self.label, self.quiet = total, label, quiet
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-
-    def update(self, k: int) -> None:
-        now = time.perf_counter()
-        if self.quiet or now - self.last < 0.5 or now - self.t0 < 2.0:
-            return
-        self.last = now
-        frac = k / max(self.total, 1)
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r{self.label} [{bar:<30}] {k}/{self.total} frames "
-                         f"{k / (now - self.t0):.0f} fps")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if not self.quiet and time.perf_counter() - self.t0 >= 2.0:
-            sys.stderr.write("\n")
 
 
 class PluginError(RuntimeError):

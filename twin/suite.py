@@ -11,6 +11,7 @@ from pathlib import Path
 
 from sumo_networks.paths import PathEscapeError, confined, safe_slug
 
+from .progress import eta
 from .run import run
 from .scenario import ScenarioError, load
 from .sweep_spec import describe
@@ -92,39 +93,130 @@ def select(files: list[Path], pattern: str | None) -> list[Path]:
 
 def run_suite(folder: str | Path, junit: str | Path | None = None, out_dir=None,
               quiet: bool = True, log=print, pattern: str | None = None,
-              overrides: dict | None = None) -> list[dict]:
+              overrides: dict | None = None, workers: int = 1) -> list[dict]:
     """Run every scenario (whose file name matches ``pattern``: :func:`select`); returns
-    one record per scenario (name, ok, failures, time, summary). ``overrides``:
-    duration_s / seed / methods for every scenario (twin.scenario.with_overrides).
-    Every file is validated before the first one runs."""
+    one record per scenario (name, ok, failures, time, summary), in file order.
+    ``overrides``: duration_s / seed / methods for every scenario
+    (twin.scenario.with_overrides). Every file is validated before the first one runs.
+    ``workers`` > 1 runs that many scenarios at a time, each in a process of its own
+    (libsumo: one simulation per process); a process that dies is that scenario's
+    error, never the others'. Each finished scenario is logged with the count done and
+    the ETA at the mean time per scenario so far."""
+    if not (isinstance(workers, int) and not isinstance(workers, bool)
+            and 1 <= workers <= MAX_WORKERS):
+        raise ScenarioError(f"--workers must be an integer in 1..{MAX_WORKERS}, got {workers!r}")
     files = select(scenario_files(folder), pattern)
     scenarios = [_load(p, overrides) for p in files]    # bad input fails before any run
     check_unique_names(files, scenarios)           # JUnit case names and run folders
     dirs = run_dirs(out_dir, files, scenarios)     # slugs of distinct names can collide too
-    records = []
-    for path, scn, run_dir in zip(files, scenarios, dirs):
-        t0 = time.perf_counter()
-        try:
-            summary = run(scn, run_dir, quiet=quiet)
-            failures = check_expect(summary, scn.expect)
-            error = None
-        except KeyboardInterrupt:     # the user's Ctrl-C stops the suite
-            raise
-        except BaseException as exc:  # a plugin's crash or sys.exit() is a failed case
-            summary, failures, error = None, [], describe(exc)
-        rec = {"name": scn.name, "file": str(path), "ok": not failures and error is None,
-               "failures": failures, "error": error, "seconds": time.perf_counter() - t0,
-               "summary": summary}
-        records.append(rec)
+    n = len(files)
+    records: list[dict | None] = [None] * n
+    t0 = time.perf_counter()
+
+    def done(i: int, rec: dict) -> None:
+        records[i] = rec
+        k = sum(r is not None for r in records)
         status = "ok" if rec["ok"] else "FAILED"
-        log(f"{status:6s} {scn.name} ({rec['seconds']:.1f} s)")
-        for f in failures:
+        left = f", ETA {eta(time.perf_counter() - t0, k, n)}" if k < n else ""
+        log(f"{status:6s} {rec['name']} ({rec['seconds']:.1f} s) [{k}/{n}{left}]")
+        for f in rec["failures"]:
             log(f"       {f}")
-        if error:
-            log(f"       error: {error}")
+        if rec["error"]:
+            log(f"       error: {rec['error']}")
+
+    cases = [(str(p), overrides, None if d is None else str(d)) for p, d in zip(files, dirs)]
+    if workers == 1 or n == 1:
+        for i, (path, scn, run_dir) in enumerate(zip(files, scenarios, dirs)):
+            done(i, run_case(path, scn, run_dir, quiet))
+    else:
+        for i, rec in _in_processes(cases, [s.name for s in scenarios], workers):
+            done(i, rec)
     if junit:
         write_junit(junit, records)
     return records
+
+
+#: suite --workers upper bound (each is a process with a libsumo simulation, ~270 MB)
+MAX_WORKERS = 64
+
+
+def run_case(path: Path, scn, run_dir: Path | None, quiet: bool) -> dict:
+    """One scenario of a suite: run it, check its [expect]; a plugin's crash or
+    sys.exit() is a failed case (Ctrl-C still stops the suite)."""
+    t0 = time.perf_counter()
+    try:
+        summary = run(scn, run_dir, quiet=quiet)
+        failures = check_expect(summary, scn.expect)
+        error = None
+    except KeyboardInterrupt:     # the user's Ctrl-C stops the suite
+        raise
+    except BaseException as exc:  # a plugin's crash or sys.exit() is a failed case
+        summary, failures, error = None, [], describe(exc)
+    return {"name": scn.name, "file": str(path), "ok": not failures and error is None,
+            "failures": failures, "error": error, "seconds": time.perf_counter() - t0,
+            "summary": summary}
+
+
+def _case_in_child(conn, path: str, overrides, run_dir: str | None, parent: int) -> None:
+    """A suite worker (spawned): bound to the parent, Ctrl-C left to it; sends the
+    case's record and ends."""
+    import signal
+
+    from .sweep import _die_with_parent
+
+    _die_with_parent(parent)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    scn = _load(Path(path), overrides)
+    conn.send(run_case(Path(path), scn, None if run_dir is None else Path(run_dir), True))
+    conn.close()
+
+
+def _in_processes(cases, names: list[str], workers: int):
+    """Yield (index, record) of every case as it finishes, ``workers`` processes at a
+    time, one process per case; a process that ends without a record (killed, a
+    segfault) is its case's error."""
+    import multiprocessing
+    import os
+    from multiprocessing.connection import wait
+
+    from .sweep import _death
+
+    ctx = multiprocessing.get_context("spawn")
+    pending = list(enumerate(cases))
+    running: dict[int, tuple] = {}
+    try:
+        while pending or running:
+            while pending and len(running) < workers:
+                i, (path, overrides, run_dir) = pending.pop(0)
+                recv, send = ctx.Pipe(duplex=False)
+                proc = ctx.Process(target=_case_in_child, name="tunnel-twin-suite-worker",
+                                   args=(send, path, overrides, run_dir, os.getpid()))
+                proc.start()
+                send.close()
+                running[i] = (proc, recv, time.perf_counter())
+            ready = set(wait([c for _, c, _ in running.values()]
+                             + [p.sentinel for p, _, _ in running.values()]))
+            for i, (proc, recv, t0) in list(running.items()):
+                if recv not in ready and proc.sentinel not in ready:
+                    continue
+                rec = None
+                try:
+                    rec = recv.recv()
+                except (EOFError, OSError):
+                    pass
+                proc.join()
+                recv.close()
+                del running[i]
+                if rec is None:
+                    rec = {"name": names[i], "file": cases[i][0], "ok": False, "failures": [],
+                           "error": _death(proc.exitcode), "seconds": time.perf_counter() - t0,
+                           "summary": None}
+                yield i, rec
+    finally:                  # Ctrl-C or an error of the parent: stop every case
+        for proc, recv, _ in running.values():
+            proc.kill()
+            proc.join()
+            recv.close()
 
 
 def run_dirs(out_dir, files: list[Path], scenarios) -> list[Path | None]:

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from .progress import eta
 from .scenario import from_dict
 from .sweep_spec import (MAX_RUNS, SweepError, describe, expand, is_int, load_sweep,
                          run_id, set_key)
@@ -275,9 +276,12 @@ def run_sweep(spec: dict, out_dir: str | Path, workers: int = 1, scheduler: str 
     return rebuild_results(out)
 
 
-def _report(rec: dict, k: int, n: int, log) -> None:
+def _report(rec: dict, k: int, n: int, log, t0: float) -> None:
+    """One line per finished run: the count done, the run, and the ETA of the sweep at
+    the mean time per run so far (``t0``: when its first run started)."""
     status = "ok" if rec["status"] == "ok" else f"FAILED ({rec['error']})"
-    log(f"[{k}/{n}] {rec['id']} {rec['axes']} {status} {rec['seconds']:.1f} s")
+    left = f", ETA {eta(time.perf_counter() - t0, k, n)}" if k < n else ""
+    log(f"[{k}/{n}] {rec['id']} {rec['axes']} {status} {rec['seconds']:.1f} s{left}")
 
 
 class _Slot:
@@ -332,6 +336,7 @@ def _run_local(todo, out: Path, workers: int, log) -> None:
     from multiprocessing.connection import wait
 
     ctx = multiprocessing.get_context("spawn")
+    t_start = time.perf_counter()
     pending = list(todo)
     slots: list[_Slot] = []
     done = 0
@@ -353,7 +358,7 @@ def _run_local(todo, out: Path, workers: int, log) -> None:
         nonlocal done
         shutil.rmtree(out / "runs" / r["id"] / ".tmp", ignore_errors=True)
         done += 1
-        _report(rec, done, len(todo), log)
+        _report(rec, done, len(todo), log, t_start)
 
     try:
         slots.extend(_Slot(ctx, out) for _ in range(min(workers, len(todo))))
@@ -424,10 +429,15 @@ def _run_dask(todo, out: Path, workers: int, scheduler: str | None, log) -> None
         except (OSError, TimeoutError, ValueError) as exc:
             raise SweepError(f"Dask scheduler {scheduler} does not answer: {exc}") from None
     else:
+        # the dashboard on a free port (distributed serves it with bokeh, a dependency)
         cluster = LocalCluster(n_workers=min(workers, len(todo)), threads_per_worker=1,
-                               processes=True, dashboard_address=None,
+                               processes=True, dashboard_address=DASHBOARD_ADDRESS,
                                scheduler_kwargs={"allowed_failures": 0})
         client = Client(cluster)
+    link = _dashboard_link(client)
+    log(f"Dask dashboard: {link}" if link else
+        "Dask dashboard: none (the scheduler serves none; bokeh installed there?)")
+    t_start = time.perf_counter()
     try:
         window = max(1, sum(client.nthreads().values()))
         pending = list(todo)
@@ -452,13 +462,27 @@ def _run_dask(todo, out: Path, workers: int, scheduler: str | None, log) -> None
                                     time.perf_counter() - t0)
             except Exception as exc:  # e.g. the run could not reach its worker: recorded
                 rec = _record_death(r, out, describe(exc), time.perf_counter() - t0)
-            _report(rec, k, len(todo), log)
+            _report(rec, k, len(todo), log, t_start)
             if pending:
                 submit()
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+#: the LocalCluster's dashboard: any free port on this machine (":0"), printed at start
+DASHBOARD_ADDRESS = "127.0.0.1:0"
+
+
+def _dashboard_link(client) -> str | None:
+    """The scheduler's dashboard address, or None when it serves none."""
+    try:
+        info = client.scheduler_info()
+        port = info.get("services", {}).get("dashboard")
+    except Exception:  # an old or odd scheduler: no link, the sweep goes on
+        return None
+    return client.dashboard_link if port else None
 
 
 _RUN_ID = re.compile(r"[0-9a-f]{16}")
