@@ -228,6 +228,12 @@ def cmd_detect(args: argparse.Namespace) -> int:
         raise fail(exc) from None
     if not args.quiet:
         print(json.dumps(summary, indent=2))
+    if not args.no_plot:
+        from twin.plots import bird_eye, log_scene
+
+        path = bird_eye(args.out, log_scene(args.out), args.method[0])
+        if not args.quiet:
+            print(f"written: {path}", file=sys.stderr)
     return 0
 
 
@@ -391,10 +397,13 @@ def cmd_suite(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     from twin.plots import plot_run
 
+    if args.max_s is not None and not args.max_s > 0:     # NaN too
+        raise SystemExit(f"tunnel-twin plot: --max-s must be > 0 seconds, got {args.max_s:g}")
     try:
-        paths = plot_run(args.run_dir, gif=not args.no_gif)
+        paths = plot_run(args.run_dir, gif=not args.no_gif, method=args.method,
+                         max_s=args.max_s)
     except ValueError as exc:
-        raise SystemExit(f"tunnel-twin plot: {exc}") from None
+        raise SystemExit(f"tunnel-twin plot: {' '.join(str(exc).split())}") from None
     print("\n".join(str(p) for p in paths))
     return 0
 
@@ -514,9 +523,17 @@ def build_parser() -> argparse.ArgumentParser:
     _what_if_options(su)
     su.add_argument("--quiet", action="store_true", help="no progress, one line per scenario")
     su.set_defaults(func=cmd_suite)
-    pl = sub.add_parser("plot", help="plots (PNG) and a replay (GIF) of a run directory")
-    pl.add_argument("run_dir", help="a run directory (tunnel-twin run --out)")
+    pl = sub.add_parser("plot", help="plots (PNG) and a replay (GIF) of a run directory "
+                                     "or a detect output")
+    pl.add_argument("run_dir", help="a run directory (tunnel-twin run --out) or a detect "
+                                    "output (tunnel-twin detect --out)")
     pl.add_argument("--no-gif", action="store_true", help="no replay.gif (the slow part)")
+    pl.add_argument("--method", metavar="M",
+                    help="the method whose labels and tracks the bird's-eye view and the "
+                         "replay show (default: mmtunnel if it ran, else the first)")
+    pl.add_argument("--max-s", type=float, default=60.0, metavar="S",
+                    help="replay the first S simulated seconds (60; a longer run is cut "
+                         "with a note on stderr)")
     pl.set_defaults(func=cmd_plot)
     sw = sub.add_parser("sweep", help="run a what-if sweep (resumable)")
     sw.add_argument("sweep", nargs="?", help="SWEEP.toml")
@@ -555,6 +572,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the log's frame count (frames 0..N-1): frames after its last point "
                          "are run as empty frames, so tracks coast to their end (a run's "
                          "summary.json has it as 'frames')")
+    dt.add_argument("--no-plot", action="store_true",
+                    help="do not write OUT/bird_eye.png (the busiest frame of the first "
+                         "--method: points, ghost labels, corrected points, tracks)")
     dt.add_argument("--quiet", action="store_true", help="no summary on stdout")
     dt.set_defaults(func=cmd_detect)
     return p

@@ -231,8 +231,15 @@ def detect_log(points_path, params: DetectorParams, methods, out_dir,
                          f"{int(points['frame'].max())}, got {n_frames!r}")
     bounds = _frame_bounds(points, params.algorithm.max_misses + 1, n_frames)
     logged = int(points["frame"].nunique())
+    r = params.radar
+    # what a bird's-eye plot of the output needs (twin.plots.log_scene): the log and
+    # the detector's belief of the tunnel, radar and sensing region
     summary = {"points": int(len(points)), "frames": logged,
-               "empty_frames_run": int(len(bounds[1]) - logged), "methods": {}}
+               "empty_frames_run": int(len(bounds[1]) - logged),
+               "points_file": str(Path(points_path).resolve()),
+               "tunnel": params.tunnel.to_dict(),
+               "radar": {"x": r.x, "y": r.y, "z": r.z, "yaw": r.yaw},
+               "sensing_m": list(params.algorithm.sensing_m), "methods": {}}
     existed = out.exists()
     try:
         with staging(out) as tmp:
