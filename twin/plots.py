@@ -332,7 +332,7 @@ def _draw_static(ax: Axes, view: View) -> list:
         for sgn in (-1, 1):
             a = yaw + sgn * view.fov_rad / 2
             ax.plot([x, x + reach * math.cos(a)], [y, y + reach * math.sin(a)],
-                    color=RADAR_COLOR, lw=0.6, ls=":")
+                    color=RADAR_COLOR, lw=0.6, ls=":", alpha=0.6)
     ax.plot([x], [y], marker="D", ms=7, color=RADAR_COLOR, ls="none", zorder=5)
     handles.append(Line2D([], [], marker="D", ms=6, color=RADAR_COLOR, ls="--", lw=0.8,
                           label="radar, boresight" + (" and field of view" if view.fov_rad
@@ -380,6 +380,10 @@ class _Frame:
         ghost = (cf.set_index("point")["is_ghost"].reindex(pf.index).fillna(False)
                  .to_numpy(bool))
         moved = cf[cf["is_ghost"] & cf["cx"].notna()]
+        if len(moved) and len(pf):        # a ghost kept where it is (raw) is not corrected
+            at = pf.reindex(moved["point"].to_numpy())
+            moved = moved[~(np.isclose(at["x"].to_numpy(float), moved["cx"].to_numpy(float))
+                            & np.isclose(at["y"].to_numpy(float), moved["cy"].to_numpy(float)))]
         out = {"tracks": len(df), "corrected": len(moved)}
         if self.labelled:
             out |= {"normal": int((~ghost).sum()), "ghost": int(ghost.sum())}
@@ -650,13 +654,18 @@ def f1_by_figure(summary: dict, key: str, xlabel: str) -> tuple[Figure, Axes]:
     w = 0.8 / len(methods)
     x = np.arange(len(bins))
     for i, m in enumerate(methods):
-        ax.bar(x - 0.4 + (i + 0.5) * w, f1[i], w, label=m, color=method_color(m))
+        xi = x - 0.4 + (i + 0.5) * w
+        ax.bar(xi, f1[i], w, label=m, color=method_color(m))
+        for xb, v in zip(xi, f1[i]):      # a bar of height 0 or none is still said
+            if not v > 0:
+                ax.text(xb, 0.01, "0" if v == 0 else "n/a", ha="center", va="bottom",
+                        fontsize=5, rotation=90, color=method_color(m))
     ax.set_xticks(x, [f"{b}\nn={k}" for b, k in zip(bins, n)], fontsize=8)
     ax.set_xlabel(f"{xlabel} (n: truth vehicle-frames in the bin)")
     ax.set_ylabel("F1")
-    ax.set_ylim(0, 1.02)
-    ax.legend(fontsize=7, ncol=min(len(methods), 4))
-    ax.set_title(summary["scenario"])
+    ax.set_ylim(0, 1.0)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.005, 1.0), frameon=False)
+    ax.set_title(f"{summary['scenario']}: F1 by {xlabel}")
     fig.tight_layout()
     return fig, ax
 
