@@ -462,17 +462,22 @@ def _title(scene: Scene, method: str, frame: int, t: float) -> str:
 
 def busiest_frame(scene: Scene, method: str) -> int:
     """A run's frame with the most occluded vehicles in the region, then the most
-    vehicles there; a log's frame with the most tracks of ``method`` in the region,
-    then the most points. 0 when there is none."""
+    vehicles there, then the most tracks of ``method`` there; a log's frame with the
+    most tracks of ``method`` in the region, then the most points. The first such
+    frame; 0 when there is none."""
+    d = scene.detections
+    d = d[(d["method"] == method) & d["in_region"]]
+    keys = [d.groupby("frame").size()]
     if scene.truth is not None:
         inr = scene.truth[scene.truth["in_region"]]
-        score = inr.groupby("frame")["occluded"].sum() * 100 + inr.groupby("frame").size()
+        keys = [inr.groupby("frame")["occluded"].sum(), inr.groupby("frame").size(), *keys]
     else:
-        d = scene.detections
-        d = d[(d["method"] == method) & d["in_region"]]
-        score = d.groupby("frame").size().mul(100_000).add(
-            scene.points.groupby("frame").size(), fill_value=0)
-    return int(score.idxmax()) if len(score) else 0
+        keys.append(scene.points.groupby("frame").size())
+    score = pd.concat(keys, axis=1).fillna(0)
+    if not len(score):
+        return 0
+    return int(score.sort_values(list(score.columns), ascending=False, kind="stable")
+               .index[0])
 
 
 def bird_eye_figure(scene: Scene, method: str | None = None,
