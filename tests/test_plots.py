@@ -80,7 +80,10 @@ def test_window_holds_the_radar_and_the_whole_sensing_stretch(which, request):
     truth = pd.read_parquet(d / "truth.parquet")
     inr = truth.loc[truth["in_region"], ["x", "y"]].to_numpy()
     assert len(inr) > 0
-    x0, x1, y0, y1 = plots.window(plots.run_scene(d).view)
+    scene = plots.run_scene(d)
+    x0, x1, y0, y1 = plots.window(scene.view)
+    _, ax = plots.bird_eye_figure(scene)                 # the figure uses that window
+    assert ax.get_xlim() == (x0, x1) and ax.get_ylim() == (y0, y1)
     for xy in (must, inr):
         assert (xy[:, 0] >= x0).all() and (xy[:, 0] <= x1).all()
         assert (xy[:, 1] >= y0).all() and (xy[:, 1] <= y1).all()

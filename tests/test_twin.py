@@ -248,8 +248,7 @@ def test_plots_are_written(e2e_run):
     paths = plot_run(out, gif=False)
     assert [p.name for p in paths] == ["bird_eye.png", "methods.png", "f1_range.png", "f1_count.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)
-    s, truth, points, corr, dets = load_run(out)
-    gif = replay(out, s, truth, points, corr, dets, every=10, max_frames=6)
+    gif = replay(out, every=10, max_s=6.0)
     assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
 
 
