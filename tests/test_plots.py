@@ -244,6 +244,27 @@ def test_f1_bars_say_no_data_when_no_bin_has_a_value():
     assert any(t.get_text().startswith("no data") for t in ax.texts) and not ax.containers
 
 
+def test_f1_bars_of_zero_and_of_no_value_are_labelled():
+    v = {"tp": 0, "fn": 4, "fp": 3}
+    s = {"scenario": "x", "methods": {"raw": {"by_range": {"50-100": v | {"f1": 0.0}}},
+                                      "mmtunnel": {"by_range": {"50-100": v | {"f1": None}}}}}
+    _, ax = plots.f1_by_figure(s, "by_range", "range")
+    assert sorted(t.get_text() for t in ax.texts) == ["0", "n/a"]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["50-100\nn=4"]
+
+
+def test_plot_refuses_a_folder_that_is_not_a_run_or_an_old_detect_output(tmp_path, capsys):
+    (tmp_path / "summary.json").write_text(json.dumps({"points": 1, "frames": 1,
+                                                       "methods": {"raw": {}}}))
+    for name in ("corrections", "detections"):
+        pd.DataFrame({"method": ["raw"], "frame": [0]}).to_parquet(tmp_path / f"{name}.parquet")
+    with pytest.raises(SystemExit):
+        cli.main(["plot", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert "lacks points_file, tunnel, radar, sensing_m" in err and "\n" not in err
+    assert not (tmp_path / "bird_eye.png").exists()
+
+
 def test_every_method_has_its_own_stable_colour():
     import detector
     from twin.oracle import ORACLES

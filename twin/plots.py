@@ -81,6 +81,15 @@ def no_data(ax: Axes, what: str = "no data") -> None:
     ax.set_yticks([])
 
 
+def mark_empty_bars(ax: Axes, xs, heights) -> None:
+    """Say the bars that cannot be seen: "0" over a bar of height 0, "n/a" where there
+    is no value (NaN), so a method that scored 0 is not taken for one not shown."""
+    for x, v in zip(xs, heights):
+        if not v > 0:
+            ax.text(x, 0.01, "0" if v == 0 else "n/a", ha="center", va="bottom", fontsize=6,
+                    rotation=90, color="#333333", transform=ax.get_xaxis_transform())
+
+
 def save(fig: Figure, path: Path, dpi: int = 90) -> Path:
     """``fig`` saved to ``path`` through a temporary file beside it (renamed into place)."""
     path = Path(path)
@@ -661,10 +670,7 @@ def f1_by_figure(summary: dict, key: str, xlabel: str) -> tuple[Figure, Axes]:
     for i, m in enumerate(methods):
         xi = x - 0.4 + (i + 0.5) * w
         ax.bar(xi, f1[i], w, label=m, color=method_color(m))
-        for xb, v in zip(xi, f1[i]):      # a bar of height 0 or none is still said
-            if not v > 0:
-                ax.text(xb, 0.01, "0" if v == 0 else "n/a", ha="center", va="bottom",
-                        fontsize=5, rotation=90, color=method_color(m))
+        mark_empty_bars(ax, xi, f1[i])
     ax.set_xticks(x, [f"{b}\nn={k}" for b, k in zip(bins, n)], fontsize=8)
     ax.set_xlabel(f"{xlabel} (n: truth vehicle-frames in the bin)")
     ax.set_ylabel("F1")

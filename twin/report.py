@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from scipy import stats
 
-from .plots import _bin_order, method_color, no_data, save, subplots
+from .plots import _bin_order, mark_empty_bars, method_color, no_data, save, subplots
 from .scoring import prf
 from .sweep import rebuild_results
 
@@ -264,6 +264,8 @@ def bar_figure(t: pd.DataFrame, methods: list[str], metric: str):
         err = np.where(np.isfinite(mean), np.vstack([mean - lo, hi - mean]), 0.0)
         ax.bar(x + i * w, mean, w, yerr=err, capsize=2, label=m, color=method_color(m),
                error_kw={"lw": 0.8})
+        if metric in BOUNDED:
+            mark_empty_bars(ax, x + i * w, mean)
     ax.set_xticks(x + 0.4 - w / 2, labels, rotation=30, ha="right", fontsize=7)
     ax.set_ylabel(metric)
     axes_names = [k for k in t.columns if k not in methods and not k.endswith("±95%")
