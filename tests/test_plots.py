@@ -95,30 +95,36 @@ def test_window_holds_the_radar_and_the_whole_sensing_stretch(which, request):
 
 
 def _expected_labels(scene, method, frame) -> set[str]:
-    """The legend a frame must have, from the tables (independent of the drawing)."""
+    """The legend a frame must have, from the tables (independent of the drawing):
+    what lies in the window."""
+    x0, x1, y0, y1 = plots.window(scene.view)
+
+    def seen(df, x="x", y="y"):
+        return df[(df[x] >= x0) & (df[x] <= x1) & (df[y] >= y0) & (df[y] <= y1)]
+
     labels = {"lane edges", "tunnel wall, portals (solid)",
               "radar, boresight and field of view"}
     near, far = scene.view.sensing_m
     labels.add(f"sensing region {near:g}-{far:g} m")
-    tf = scene.truth[scene.truth["frame"] == frame]
+    tf = seen(scene.truth[scene.truth["frame"] == frame])
     if (~tf["occluded"]).any():
         labels.add("truth box")
     if tf["occluded"].any():
         labels.add("truth box, occluded")
     c = scene.corrections
     c = c[(c["method"] == method) & (c["frame"] == frame)]
-    if (~c["is_ghost"]).any():
-        labels.add(f"points kept by {method}")
-    if c["is_ghost"].any():
-        labels.add(f"points flagged ghost by {method}")
     p = scene.points.loc[c["point"]]
-    moved = c["is_ghost"].to_numpy() & c["cx"].notna().to_numpy() & ~(
-        np.isclose(c["cx"].to_numpy(), p["x"].to_numpy())
-        & np.isclose(c["cy"].to_numpy(), p["y"].to_numpy()))
-    if moved.any():
+    c = c.assign(x=p["x"].to_numpy(), y=p["y"].to_numpy())
+    if (~seen(c)["is_ghost"]).any():
+        labels.add(f"points kept by {method}")
+    if seen(c)["is_ghost"].any():
+        labels.add(f"points flagged ghost by {method}")
+    moved = c[c["is_ghost"] & c["cx"].notna() & ~(np.isclose(c["cx"], c["x"])
+                                                  & np.isclose(c["cy"], c["y"]))]
+    if len(seen(moved, "cx", "cy")):
         labels.add(f"ghosts corrected by {method}")
     dets = scene.detections
-    if ((dets["method"] == method) & (dets["frame"] == frame)).any():
+    if len(seen(dets[(dets["method"] == method) & (dets["frame"] == frame)])):
         labels.add(f"{method} tracks")
     return labels
 
@@ -374,6 +380,10 @@ def test_detect_writes_its_bird_eye_and_plot_draws_a_log(entrance_run, tmp_path,
     assert not any("truth" in t for t in labels) and "ghost_removal tracks" in labels
     assert {"points kept by ghost_removal", "points flagged ghost by ghost_removal"} & set(labels)
     assert "radar log, no truth" in ax.get_title()
+    x0, x1, y0, y1 = plots.window(scene.view)
+    p = scene.points[scene.points["frame"] == plots.busiest_frame(scene, "ghost_removal")]
+    out_n = int((~p["x"].between(x0, x1) | ~p["y"].between(y0, y1)).sum())
+    assert (f"; {out_n} point(s) outside the window" in ax.get_title()) == (out_n > 0)
     assert plots.window(scene.view) == pytest.approx(plots.window(plots.run_scene(
         entrance_run).view), abs=1e-6)
     with pytest.raises(SystemExit):

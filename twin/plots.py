@@ -372,6 +372,13 @@ class _Frame:
         self.dets = d[d["method"] == method]
         self.labelled = len(self.corr) > 0
         self._by = {}
+        self.window = window(scene.view)
+
+    def inside(self, df: pd.DataFrame, xc: str, yc: str) -> np.ndarray:
+        """Rows of ``df`` whose (xc, yc) lie in the window."""
+        x0, x1, y0, y1 = self.window
+        x, y = df[xc].to_numpy(float), df[yc].to_numpy(float)
+        return (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
 
     def _rows(self, name: str, df: pd.DataFrame | None, frame: int) -> pd.DataFrame | None:
         if df is None:
@@ -393,14 +400,20 @@ class _Frame:
             at = pf.reindex(moved["point"].to_numpy())
             moved = moved[~(np.isclose(at["x"].to_numpy(float), moved["cx"].to_numpy(float))
                             & np.isclose(at["y"].to_numpy(float), moved["cy"].to_numpy(float)))]
-        out = {"tracks": len(df), "corrected": len(moved)}
+        # counted where the window shows them (a mirror ghost beyond the wall may lie
+        # outside it): the legend names only what can be seen
+        seen = self.inside
+        out = {"tracks": int(seen(df, "x", "y").sum()),
+               "corrected": int(seen(moved, "cx", "cy").sum())}
+        p_in = seen(pf, "x", "y")
         if self.labelled:
-            out |= {"normal": int((~ghost).sum()), "ghost": int(ghost.sum())}
+            out |= {"normal": int((~ghost & p_in).sum()), "ghost": int((ghost & p_in).sum())}
         else:
-            out["points"] = len(pf)
+            out["points"] = int(p_in.sum())
+        out["outside"] = int((~p_in).sum())
         if tf is not None:
-            occ = tf["occluded"].to_numpy(bool)
-            out |= {"truth": int((~occ).sum()), "occluded": int(occ.sum())}
+            occ, t_in = tf["occluded"].to_numpy(bool), seen(tf, "x", "y")
+            out |= {"truth": int((~occ & t_in).sum()), "occluded": int((occ & t_in).sum())}
         self._last = (tf, pf, ghost, moved, df)
         return out
 
@@ -505,8 +518,11 @@ def bird_eye_figure(scene: Scene, method: str | None = None,
     art = _Frame(ax, scene, method)
     n = art.update(frame)
     handles += art.legend_handles({k for k, v in n.items() if v})
-    ax.set_title(_title(scene, method, frame, float(scene.times()[frame]))
-                 if frame < scene.frames else f"{scene.name}: frame {frame} ({method})")
+    title = (_title(scene, method, frame, float(scene.times()[frame]))
+             if frame < scene.frames else f"{scene.name}: frame {frame} ({method})")
+    if n["outside"]:
+        title += f"; {n['outside']} point(s) outside the window"
+    ax.set_title(title)
     fig.legend(handles=handles, loc="outside lower center", ncol=5, fontsize=7,
                frameon=False)
     return fig, ax
