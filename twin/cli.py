@@ -6,7 +6,8 @@ file's SUMO network and print its path), ``run`` (a scenario's run directory),
 ``compare`` (run a scenario and print the method table), ``budget`` (the
 headroom of ghost correction: truth-assisted oracles per stage), ``suite`` (every scenario
 of a folder against its [expect] bounds), ``plot`` (PNGs and a replay of a run
-directory), ``sweep`` and ``report`` (what-if sweeps and their tables with
+directory), ``replay`` (a 3D Rerun recording of a run directory),
+``sweep`` and ``report`` (what-if sweeps and their tables with
 confidence intervals), ``coverage`` (coverage maps of radar poses), ``model`` (the
 detector's segmented tunnel model as JSON) and ``detect`` (a detector method on a
 recorded points table).
@@ -314,6 +315,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.plots:
         from twin.plots import plot_run
         plot_run(args.out, gif=True)
+        from twin.replay import record
+        record(args.out)                          # RUN_DIR/replay.rrd
     if not args.quiet:
         print(_table(summary))
         print(f"\nrun directory: {args.out}")
@@ -396,6 +399,21 @@ def cmd_plot(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise SystemExit(f"tunnel-twin plot: {exc}") from None
     print("\n".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from twin.replay import record
+
+    methods = None if args.methods is None else [m.strip() for m in args.methods.split(",")
+                                                 if m.strip()]
+    try:
+        path = record(args.run_dir, args.out, methods=methods, max_s=args.max_s)
+    except ValueError as exc:
+        raise SystemExit(f"tunnel-twin replay: {exc}") from None
+    print(f"written: {path}")
+    print(f"open it with: rerun {path}  (the Rerun viewer, installed with rerun-sdk; it needs "
+          f"a display: on a headless machine copy the file)")
     return 0
 
 
@@ -484,7 +502,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a scenario, write its run directory")
     r.add_argument("scenario", help="the scenario's TOML file")
     r.add_argument("--out", required=True, help="the run directory to write")
-    r.add_argument("--plots", action="store_true", help="also write the plots and the replay")
+    r.add_argument("--plots", action="store_true",
+                   help="also write the plots, the replay GIF and the 3D replay (replay.rrd)")
     r.add_argument("--force", action="store_true",
                    help="replace the run already in --out (never other files)")
     _what_if_options(r)
@@ -518,6 +537,18 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run_dir", help="a run directory (tunnel-twin run --out)")
     pl.add_argument("--no-gif", action="store_true", help="no replay.gif (the slow part)")
     pl.set_defaults(func=cmd_plot)
+    rr = sub.add_parser("replay", help="a scrubbable 3D replay of a run directory: a Rerun "
+                                       "recording (.rrd)")
+    rr.add_argument("run_dir", help="a run directory (tunnel-twin run --out)")
+    rr.add_argument("--out", metavar="PATH",
+                    help="the .rrd file to write, in an existing folder (default "
+                         "RUN_DIR/replay.rrd)")
+    rr.add_argument("--max-s", type=float, metavar="S",
+                    help="only the first S seconds of the run (default: all of it)")
+    rr.add_argument("--methods", metavar="LIST",
+                    help="comma-separated methods whose corrected points and tracks go in "
+                         "(default: all of the run's)")
+    rr.set_defaults(func=cmd_replay)
     sw = sub.add_parser("sweep", help="run a what-if sweep (resumable)")
     sw.add_argument("sweep", nargs="?", help="SWEEP.toml")
     sw.add_argument("--out", required=True, help="sweep folder (results.parquet, runs/)")

@@ -1,0 +1,304 @@
+"""A scrubbable 3D replay of a run directory: a Rerun recording (.rrd).
+
+``tunnel-twin replay RUN_DIR`` (and ``tunnel-twin run --plots``) write one; the
+Rerun viewer (``rerun replay.rrd``, shipped with rerun-sdk) plays it on the
+simulation timeline. Everything is in the tunnel frame (x along the tunnel, y
+left, z up, metres; docs/data-contract.md):
+
+=============================  ===========================================================
+entity                         what
+=============================  ===========================================================
+``tunnel/mesh``                the radar's wall facets (radar_model.surface), translucent
+``tunnel/road``                the road surface facets, translucent
+``tunnel/wireframe``           the outline of every wall facet
+``tunnel/lanes``               the drivable boundary and lane lines at road level
+``radar/sensor``               the radar pose (Transform3D), its axes and a small box
+``radar/fov``                  the field of view (azimuth FoV, min to max range) at its height
+``truth/boxes``                the vehicles' boxes, class 0 visible, 1 occluded
+``radar/points``               the published points, class id 10 * order + type
+``methods/<m>/corrected``      method m's corrected positions of the points it flagged ghost
+``methods/<m>/tracks``         method m's confirmed tracks (labels: track id)
+=============================  ===========================================================
+
+Per-frame entities are logged for every frame (an empty frame clears the last
+one, so scrubbing never shows a stale frame) on two timelines: ``frame`` (the
+run's frame index) and ``sim_time`` (the simulation time of the frame, s). The
+columnar API (``send_columns``) logs them in blocks of BLOCK_FRAMES frames, so a
+long run costs neither a Python loop per frame nor all frames in memory at once
+inside the SDK.
+
+Points are 2D: they are drawn at the fixed height POINT_Z_M (inside a car's box,
+above the road surface), as are corrected points and tracks.
+
+rerun is imported here only (a 0.5 s import), never by the CLI at start-up.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+#: height at which the 2D points, corrected points and tracks are drawn, m
+POINT_Z_M = 0.5
+#: frames per send_columns call
+BLOCK_FRAMES = 2000
+#: the application id of the recordings (the viewer groups recordings by it)
+APPLICATION_ID = "tunnel-twin"
+#: the default file name, in the run directory
+DEFAULT_NAME = "replay.rrd"
+
+#: class ids of the points: 10 * order + type (docs/data-contract.md, ghost labels)
+POINT_CLASSES = {
+    0: ("clutter (order 0)", (150, 150, 150)),
+    10: ("direct (order 1)", (230, 40, 40)),
+    21: ("ghost, order 2 type 1: last bounce on the vehicle", (255, 150, 0)),
+    22: ("ghost, order 2 type 2: last bounce on the wall", (0, 200, 230)),
+    32: ("ghost, order 3 type 2: mirror image", (150, 100, 255)),
+}
+#: class ids of the truth boxes (purple as in twin.plots' bird's-eye view)
+BOX_VISIBLE, BOX_OCCLUDED = 0, 1
+BOX_CLASSES = {BOX_VISIBLE: ("visible", (0, 170, 0)), BOX_OCCLUDED: ("occluded", (150, 0, 170))}
+#: the methods' colours, in the run's method order
+METHOD_COLORS = ((255, 215, 0), (0, 120, 255), (255, 90, 200), (0, 220, 120), (255, 120, 40),
+                 (170, 120, 255), (0, 200, 200), (200, 200, 200))
+
+
+def point_class(order, type_) -> np.ndarray:
+    """The class id of points of path ``order`` and ``type``: 10 * order + type."""
+    return 10 * np.asarray(order, dtype=np.int64) + np.asarray(type_, dtype=np.int64)
+
+
+def check_out(out: str | Path) -> Path:
+    """ValueError (one line) unless ``out`` is an .rrd path in an existing folder that
+    is not itself a folder."""
+    out = Path(out)
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a folder; give a file name ending in .rrd")
+    if out.suffix != ".rrd":
+        raise ValueError(f"--out {out}: must end in .rrd (the viewer reads Rerun recordings)")
+    if not out.parent.is_dir():
+        raise ValueError(f"--out {out}: folder {out.parent} does not exist (it is not created)")
+    return out
+
+
+def run_methods(summary: dict, corrections: pd.DataFrame, detections: pd.DataFrame) -> list[str]:
+    """The methods of a run: the summary's order, then any only in the tables."""
+    names = list(summary.get("methods", {}))
+    for m in (*corrections["method"].unique(), *detections["method"].unique()):
+        if m not in names:
+            names.append(str(m))
+    return names
+
+
+def check_methods(methods, allowed: list[str]) -> list[str]:
+    """``methods`` (None: all ``allowed``) checked against the run's methods."""
+    if methods is None:
+        return list(allowed)
+    methods = [m for m in methods]
+    if not methods:
+        raise ValueError(f"--methods is empty; allowed: {', '.join(allowed)}")
+    bad = [m for m in methods if m not in allowed]
+    if bad:
+        raise ValueError(f"--methods: unknown method {', '.join(map(repr, bad))}; this run has: "
+                         f"{', '.join(allowed)}")
+    return list(dict.fromkeys(methods))
+
+
+def frame_times(n_frames: int, rate_hz: float, *tables: pd.DataFrame) -> np.ndarray:
+    """The simulation time of frames 0..n_frames-1, s: the tables' own ``t`` where a
+    frame has rows, (frame + 1) / rate_hz (the loop's clock) where none has."""
+    t = (np.arange(n_frames) + 1.0) / rate_hz
+    for df in tables:
+        if len(df) and "t" in df:
+            first = df.drop_duplicates("frame")
+            first = first[first["frame"] < n_frames]
+            t[first["frame"].to_numpy(np.int64)] = first["t"].to_numpy(float)
+    return t
+
+
+def _spec(summary: dict):
+    from sumo_networks import TunnelSpec
+
+    return TunnelSpec.from_dict({k: v for k, v in summary["tunnel"].items() if k != "x_end"})
+
+
+def _log_static(rr, rec, summary: dict) -> None:
+    """The tunnel, the lanes, the radar and its field of view, the legends."""
+    from radar_model.surface import build_facets
+    from sumo_networks import geometry
+
+    spec = _spec(summary)
+    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    fac = build_facets(spec, road=True)
+    mesh = fac.to_trimesh()
+    road = mesh.face_attributes["sector"] < 0
+    for name, faces, rgba in (("mesh", ~road, (170, 170, 185, 60)), ("road", road, (90, 90, 90, 90))):
+        rec.log(f"tunnel/{name}", rr.Mesh3D(
+            vertex_positions=mesh.vertices, triangle_indices=mesh.faces[faces],
+            vertex_normals=mesh.vertex_normals, albedo_factor=rgba), static=True)
+    # wireframe: the outline of every wall facet
+    walls = fac.corners()[fac.sector >= 0]
+    rec.log("tunnel/wireframe", rr.LineStrips3D(np.concatenate([walls, walls[:, :1]], axis=1),
+                                                colors=(200, 200, 210), radii=0.03), static=True)
+    s = np.arange(-spec.approach_m, spec.length_m + spec.departure_m + 1.0, 2.0)
+    half = spec.road_width_m / 2
+    lines = [np.column_stack([*geometry.road_to_tunnel(spec, s, np.full_like(s, n)),
+                              np.full_like(s, 0.02)])
+             for n in np.linspace(-half, half, spec.lanes + 1)]
+    rec.log("tunnel/lanes", rr.LineStrips3D(lines, colors=(240, 240, 240), radii=0.05),
+            static=True)
+
+    pose, radar = summary["radar_pose"], summary.get("radar_spec", {})
+    xyz = np.array([pose["x"], pose["y"], pose["z"]], dtype=float)
+    rec.log("radar/sensor", rr.Transform3D(
+        translation=xyz, rotation_axis_angle=rr.RotationAxisAngle(axis=(0, 0, 1),
+                                                                  radians=float(pose["yaw"]))),
+        rr.TransformAxes3D(3.0),
+        rr.Boxes3D(half_sizes=[(0.1, 0.2, 0.1)], colors=(255, 255, 255), labels=["radar"]),
+        static=True)
+    rec.log("radar/fov", rr.LineStrips3D([fov_fan(pose, radar)], colors=(255, 255, 0),
+                                         radii=0.08, labels=["field of view"]), static=True)
+    rec.log("radar/points", rr.AnnotationContext(
+        [rr.AnnotationInfo(id=k, label=lab, color=c) for k, (lab, c) in POINT_CLASSES.items()]),
+        static=True)
+    rec.log("truth/boxes", rr.AnnotationContext(
+        [rr.AnnotationInfo(id=k, label=lab, color=c) for k, (lab, c) in BOX_CLASSES.items()]),
+        static=True)
+
+
+def fov_fan(pose: dict, radar: dict, n_arc: int = 33) -> np.ndarray:
+    """The field of view as one closed line strip in the horizontal plane at the
+    radar's height: the min-range arc, the far edge, the max-range arc back, (n, 3)."""
+    fov = float(radar.get("azimuth_fov_rad", math.radians(18.0)))
+    r0, r1 = float(radar.get("min_range_m", 0.0)), float(radar.get("max_range_m", 400.0))
+    az = float(pose["yaw"]) + np.linspace(-fov / 2, fov / 2, n_arc)
+    r = np.concatenate([np.full(n_arc, r0), np.full(n_arc, r1), [r0]])
+    a = np.concatenate([az, az[::-1], az[:1]])
+    return np.column_stack([pose["x"] + r * np.cos(a), pose["y"] + r * np.sin(a),
+                            np.full(len(a), float(pose["z"]))])
+
+
+def _send_per_frame(rr, rec, path: str, df: pd.DataFrame, n_frames: int, times: np.ndarray,
+                    columns) -> None:
+    """Log ``df`` (rows with a ``frame`` column) as one row of ``path`` per frame
+    0..n_frames-1, frames without rows empty, BLOCK_FRAMES at a time. ``columns(rows)``
+    turns a slice of the rows into unpartitioned ComponentColumnLists."""
+    df = df.iloc[np.argsort(df["frame"].to_numpy(), kind="stable")]
+    counts = np.bincount(df["frame"].to_numpy(np.int64), minlength=n_frames)[:n_frames]
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    for b in range(0, n_frames, BLOCK_FRAMES):
+        e = min(b + BLOCK_FRAMES, n_frames)
+        rows = df.iloc[offsets[b]:offsets[e]]
+        lengths = counts[b:e]
+        frames = np.arange(b, e)
+        rec.send_columns(path, indexes=[rr.TimeColumn("frame", sequence=frames),
+                                        rr.TimeColumn("sim_time", duration=times[b:e])],
+                         columns=[c for cl in columns(rows) for c in cl.partition(lengths)])
+
+
+def _at(rows: pd.DataFrame, x: str = "x", y: str = "y") -> np.ndarray:
+    return np.column_stack([rows[x].to_numpy(float), rows[y].to_numpy(float),
+                            np.full(len(rows), POINT_Z_M)])
+
+
+def record(run_dir: str | Path, out_path: str | Path | None = None, methods=None,
+           max_s: float | None = None) -> Path:
+    """Write the Rerun recording of the run directory ``run_dir`` to ``out_path``
+    (default RUN_DIR/replay.rrd): every frame, or those of the first ``max_s``
+    seconds; the corrected points and tracks of ``methods`` (default: all of the
+    run's). Checks everything first (ValueError, one line); the file appears only
+    when complete (written beside it, then renamed). Returns its path."""
+    from .rundir import load_run
+
+    if max_s is not None and not (max_s > 0 and math.isfinite(max_s)):
+        raise ValueError(f"--max-s must be a number of seconds > 0, got {max_s}")
+    run_dir = Path(run_dir)
+    out = check_out(run_dir / DEFAULT_NAME if out_path is None else out_path)
+    summary, truth, points, corrections, detections = load_run(run_dir)
+    chosen = check_methods(methods, run_methods(summary, corrections, detections))
+    rate = float(summary.get("radar_spec", {}).get("frame_rate_hz", 10.0))
+    n_frames = int(summary["frames"])
+    times = frame_times(n_frames, rate, truth, points, detections)
+    if max_s is not None:
+        n_frames = int(np.searchsorted(times, max_s + 1e-9, side="right"))
+        times = times[:n_frames]
+    truth = truth[truth["frame"] < n_frames]
+    points = points[points["frame"] < n_frames]
+
+    import rerun as rr
+
+    # written beside the target, renamed over it when complete: never a partial file
+    # at ``out``, an earlier one kept if this one fails
+    rec_id = str(uuid.uuid4())
+    tmp = out.with_name(f".{out.name}.{rec_id}.tmp")
+    try:
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=rec_id)
+        rec.save(tmp)
+        _log_static(rr, rec, summary)
+        _log_frames(rr, rec, truth, points, corrections, detections, chosen, n_frames, times)
+        rec.flush()
+        rec.disconnect()
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+def _log_frames(rr, rec, truth, points, corrections, detections, methods, n_frames, times):
+    def boxes(rows):
+        occ = rows["occluded"].to_numpy(bool)
+        h = rows["heading"].to_numpy(float)
+        size = rows[["length", "width", "height"]].to_numpy(float) / 2
+        centre = np.column_stack([rows["x"].to_numpy(float), rows["y"].to_numpy(float),
+                                  size[:, 2]])
+        quat = np.column_stack([np.zeros((len(h), 2)), np.sin(h / 2), np.cos(h / 2)])
+        labels = (rows["vehicle_id"].astype(str) + " " + rows["vclass"].astype(str)
+                  + np.where(occ, " (occluded)", "")).tolist()
+        return [rr.Boxes3D.columns(centers=centre, half_sizes=size, quaternions=quat,
+                                   class_ids=np.where(occ, BOX_OCCLUDED, BOX_VISIBLE),
+                                   labels=labels),
+                rr.AnyValues.columns(visible_fraction=rows["visible_fraction"].to_numpy(float))]
+
+    def radar_points(rows):
+        return [rr.Points3D.columns(positions=_at(rows),
+                                    class_ids=point_class(rows["order"], rows["type"]),
+                                    radii=np.full(len(rows), 0.25)),
+                rr.AnyValues.columns(snr_db=rows["snr_db"].to_numpy(float),
+                                     v_d=rows["v_d"].to_numpy(float),
+                                     order=rows["order"].to_numpy(np.int64),
+                                     type=rows["type"].to_numpy(np.int64),
+                                     vehicle_id=rows["vehicle_id"].astype(str).to_numpy())]
+
+    _send_per_frame(rr, rec, "truth/boxes", truth, n_frames, times, boxes)
+    _send_per_frame(rr, rec, "radar/points", points, n_frames, times, radar_points)
+    for i, m in enumerate(methods):
+        color = METHOD_COLORS[i % len(METHOD_COLORS)]
+        c = corrections[(corrections["method"] == m) & corrections["is_ghost"]
+                        & corrections["cx"].notna() & (corrections["frame"] < n_frames)]
+
+        def corrected(rows, color=color):
+            return [rr.Points3D.columns(positions=_at(rows, "cx", "cy"),
+                                        colors=np.tile(color, (len(rows), 1)),
+                                        radii=np.full(len(rows), 0.2)),
+                    rr.AnyValues.columns(point=rows["point"].to_numpy(np.int64))]
+
+        d = detections[(detections["method"] == m) & (detections["frame"] < n_frames)]
+
+        def tracks(rows, m=m, color=color):
+            return [rr.Points3D.columns(positions=_at(rows),
+                                        colors=np.tile(color, (len(rows), 1)),
+                                        radii=np.full(len(rows), 0.6),
+                                        labels=(f"{m} #" + rows["track_id"].astype(str)).tolist()),
+                    rr.AnyValues.columns(track_id=rows["track_id"].to_numpy(np.int64),
+                                         vx=rows["vx"].to_numpy(float),
+                                         vy=rows["vy"].to_numpy(float))]
+
+        part = rr.escape_entity_path_part(m)
+        _send_per_frame(rr, rec, f"methods/{part}/corrected", c, n_frames, times, corrected)
+        _send_per_frame(rr, rec, f"methods/{part}/tracks", d, n_frames, times, tracks)
