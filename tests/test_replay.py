@@ -5,7 +5,11 @@ tables, entity by entity and frame by frame."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -13,7 +17,7 @@ import pytest
 import tomli_w
 
 from twin import cli
-from twin.replay import POINT_Z_M, record
+from twin.replay import POINT_Z_M, TRAIL_FRAMES, record
 from twin.rundir import load_run
 from twin.run import run
 from twin.scenario import from_dict
@@ -32,8 +36,8 @@ SCENARIO = {
 }
 #: the ghost-label convention (docs/data-contract.md) written out: class id of (order, type)
 CLASS_OF = {(0, 0): 0, (1, 0): 10, (2, 1): 21, (2, 2): 22, (3, 2): 32}
-PER_FRAME = ["truth/boxes", "radar/points", "methods/raw/corrected", "methods/raw/tracks",
-             "methods/mmtunnel/corrected", "methods/mmtunnel/tracks"]
+PER_FRAME = ["truth/boxes", "radar/points", *(f"methods/{m}/{e}" for m in ("raw", "mmtunnel")
+                                               for e in ("corrected", "tracks", "trails"))]
 
 
 @pytest.fixture(scope="module")
@@ -166,13 +170,40 @@ def test_each_methods_corrected_points_and_tracks(recording, tables, method):
     tr = temporal[f"methods/{method}/tracks"]
     assert np.allclose(flat(tr, "Points3D:positions")[:, :2], d[["x", "y"]], atol=1e-5)
     assert flat(tr, "track_id").tolist() == d["track_id"].tolist()
+    # the trails: per track, its positions in the last TRAIL_FRAMES frames, oldest first
+    trails = temporal[f"methods/{method}/trails"]
+    assert trails["frame"].tolist() == list(range(tables[0]["frames"]))
+    strips = [np.array(s) for row in trails["LineStrips3D:strips"] for s in row]
+    assert len(strips) == len(d)
+    assert max(len(s) for s in strips) == TRAIL_FRAMES
+    for (_, row), strip in zip(d.iterrows(), strips):
+        past = d[(d["track_id"] == row["track_id"]) & (d["frame"] > row["frame"] - TRAIL_FRAMES)
+                 & (d["frame"] <= row["frame"])]
+        assert np.allclose(strip[:, :2], past[["x", "y"]], atol=1e-5)
 
 
-def test_radar_pose_and_its_field_of_view(recording, tables):
-    static, _ = recording
-    pose, spec = tables[0]["radar_pose"], tables[0]["radar_spec"]
+@pytest.fixture(scope="module")
+def turned(run_dir, tmp_path_factory):
+    """The run with its radar turned and moved (an exit radar looks back: yaw near pi)."""
+    d = tmp_path_factory.mktemp("turned") / "run"
+    shutil.copytree(run_dir, d)
+    s = json.loads((d / "summary.json").read_text())
+    s["radar_pose"] = {"x": 500.0, "y": 1.5, "z": 5.5, "yaw": 3.0}
+    (d / "summary.json").write_text(json.dumps(s))
+    return read(record(d, max_s=0.2))
+
+
+@pytest.mark.parametrize("which", ["entrance", "turned"])
+def test_radar_pose_and_its_field_of_view(recording, turned, tables, which):
+    static, _ = recording if which == "entrance" else turned
+    spec = tables[0]["radar_spec"]
+    pose = tables[0]["radar_pose"] if which == "entrance" else \
+        {"x": 500.0, "y": 1.5, "z": 5.5, "yaw": 3.0}
     sensor = static["radar/sensor"]
     assert np.allclose(sensor["Transform3D:translation"][0], [pose["x"], pose["y"], pose["z"]])
+    axis_angle = sensor["Transform3D:rotation_axis_angle"][0]
+    assert np.allclose(axis_angle["axis"], [0, 0, 1])
+    assert axis_angle["angle"] == pytest.approx(pose["yaw"], abs=1e-6)
     fan = np.array(static["radar/fov"]["LineStrips3D:strips"][0])
     d = fan[:, :2] - [pose["x"], pose["y"]]
     r = np.hypot(d[:, 0], d[:, 1])
@@ -296,3 +327,12 @@ def test_a_run_with_a_replay_can_be_replaced_with_force(tmp_path):
     assert cli.main(["run", scn, "--out", str(out), "--duration", "0.5", "--quiet",
                      "--force"]) == 0
     assert not (out / "replay.rrd").exists()      # the old run's replay went with it
+
+
+def test_the_cli_starts_without_importing_rerun():
+    """rerun (~0.5 s to import) is imported by twin.replay only, when a replay is written."""
+    code = "import sys, twin.cli; twin.cli.build_parser(); print('rerun' in sys.modules)"
+    env = dict(os.environ, PYTHONPATH=str(Path(cli.__file__).parents[1]))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       timeout=120)
+    assert r.stdout.strip() == "False", r.stderr

@@ -18,6 +18,7 @@ entity                         what
 ``radar/points``               the published points, class id 10 * order + type
 ``methods/<m>/corrected``      method m's corrected positions of the points it flagged ghost
 ``methods/<m>/tracks``         method m's confirmed tracks (labels: track id)
+``methods/<m>/trails``         each track's last TRAIL_FRAMES positions, a line strip
 =============================  ===========================================================
 
 Per-frame entities are logged for every frame (an empty frame clears the last
@@ -45,6 +46,8 @@ import pandas as pd
 
 #: height at which the 2D points, corrected points and tracks are drawn, m
 POINT_Z_M = 0.5
+#: frames of history in a track's trail (methods/<m>/trails): 1 s at 10 Hz
+TRAIL_FRAMES = 10
 #: frames per send_columns call
 BLOCK_FRAMES = 2000
 #: the application id of the recordings (the viewer groups recordings by it)
@@ -236,15 +239,16 @@ def record(run_dir: str | Path, out_path: str | Path | None = None, methods=None
     # at ``out``, an earlier one kept if this one fails
     rec_id = str(uuid.uuid4())
     tmp = out.with_name(f".{out.name}.{rec_id}.tmp")
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=rec_id)
     try:
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=rec_id)
         rec.save(tmp)
         _log_static(rr, rec, summary)
         _log_frames(rr, rec, truth, points, corrections, detections, chosen, n_frames, times)
         rec.flush()
-        rec.disconnect()
+        rec.disconnect()                  # closes the file: its footer is written
         os.replace(tmp, out)
     finally:
+        rec.disconnect()
         if os.path.exists(tmp):
             os.unlink(tmp)
     return out
@@ -299,6 +303,35 @@ def _log_frames(rr, rec, truth, points, corrections, detections, methods, n_fram
                                          vx=rows["vx"].to_numpy(float),
                                          vy=rows["vy"].to_numpy(float))]
 
+        def trail_strips(rows, color=color):
+            return [rr.LineStrips3D.columns(strips=rows["trail"].tolist(),
+                                            colors=np.tile(color, (len(rows), 1)),
+                                            radii=np.full(len(rows), 0.1))]
+
         part = rr.escape_entity_path_part(m)
         _send_per_frame(rr, rec, f"methods/{part}/corrected", c, n_frames, times, corrected)
         _send_per_frame(rr, rec, f"methods/{part}/tracks", d, n_frames, times, tracks)
+        d = d.assign(trail=pd.Series(trails(d), index=d.index, dtype=object))
+        _send_per_frame(rr, rec, f"methods/{part}/trails", d, n_frames, times, trail_strips)
+
+
+def trails(det: pd.DataFrame, n: int | None = None) -> list[np.ndarray]:
+    """For each row of ``det`` (one method's detections), its track's positions over
+    the last ``n`` frames (default TRAIL_FRAMES) up to the row's own, oldest first,
+    (k, 3) at POINT_Z_M."""
+    n = TRAIL_FRAMES if n is None else n
+    if not len(det):
+        return []
+    tid = det["track_id"].to_numpy(np.int64)
+    f = det["frame"].to_numpy(np.int64)
+    order = np.lexsort((f, tid))
+    xyz = _at(det)[order]
+    # one sorted key per (track, frame): a row's window starts at the first key of its
+    # track with frame > f - n (span > the largest frame + n keeps tracks apart)
+    span = int(f.max()) + n + 1
+    key = (tid[order] - tid.min()) * span + f[order]
+    start = np.searchsorted(key, key - n + 1)
+    out: list[np.ndarray] = [xyz[:0]] * len(order)
+    for j, (a, i) in enumerate(zip(start, order)):
+        out[i] = xyz[a:j + 1]
+    return out
