@@ -301,6 +301,19 @@ def test_a_failed_recording_keeps_the_earlier_file_and_leaves_no_part(run_dir, t
     assert out.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["r.rrd"]
 
 
+def test_a_bug_while_recording_is_a_crash_not_bad_input(run_dir, tmp_path, monkeypatch):
+    import twin.replay as replay
+
+    def broken(*a, **k):
+        raise ValueError("a bug")         # a ValueError, yet not the user's input
+
+    monkeypatch.setattr(replay, "_log_frames", broken)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["replay", str(run_dir), "--out", str(tmp_path / "x.rrd")])
+    assert exc.value.code == cli.EXIT_CRASHED and "a bug" in str(exc.value)
+    assert list(tmp_path.iterdir()) == []
+
+
 def write_scenario(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(tomli_w.dumps(SCENARIO | {"detector": {"methods": ["raw"]}}))

@@ -403,13 +403,13 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from twin.replay import record
+    from twin.replay import ReplayError, record
 
     methods = None if args.methods is None else [m.strip() for m in args.methods.split(",")
                                                  if m.strip()]
     try:
         path = record(args.run_dir, args.out, methods=methods, max_s=args.max_s)
-    except ValueError as exc:
+    except ReplayError as exc:          # bad input; anything else is a crash (exit 3)
         raise SystemExit(f"tunnel-twin replay: {exc}") from None
     print(f"written: {path}")
     print(f"open it with: rerun {path}  (the Rerun viewer, installed with rerun-sdk; it needs "

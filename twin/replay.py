@@ -71,21 +71,25 @@ METHOD_COLORS = ((255, 215, 0), (0, 120, 255), (255, 90, 200), (0, 220, 120), (2
                  (170, 120, 255), (0, 200, 200), (200, 200, 200))
 
 
+class ReplayError(ValueError):
+    """Bad input to :func:`record` (one line, naming the option or the folder)."""
+
+
 def point_class(order, type_) -> np.ndarray:
     """The class id of points of path ``order`` and ``type``: 10 * order + type."""
     return 10 * np.asarray(order, dtype=np.int64) + np.asarray(type_, dtype=np.int64)
 
 
 def check_out(out: str | Path) -> Path:
-    """ValueError (one line) unless ``out`` is an .rrd path in an existing folder that
+    """ReplayError (one line) unless ``out`` is an .rrd path in an existing folder that
     is not itself a folder."""
     out = Path(out)
     if out.is_dir():
-        raise ValueError(f"--out {out} is a folder; give a file name ending in .rrd")
+        raise ReplayError(f"--out {out} is a folder; give a file name ending in .rrd")
     if out.suffix != ".rrd":
-        raise ValueError(f"--out {out}: must end in .rrd (the viewer reads Rerun recordings)")
+        raise ReplayError(f"--out {out}: must end in .rrd (the viewer reads Rerun recordings)")
     if not out.parent.is_dir():
-        raise ValueError(f"--out {out}: folder {out.parent} does not exist (it is not created)")
+        raise ReplayError(f"--out {out}: folder {out.parent} does not exist (it is not created)")
     return out
 
 
@@ -104,10 +108,10 @@ def check_methods(methods, allowed: list[str]) -> list[str]:
         return list(allowed)
     methods = [m for m in methods]
     if not methods:
-        raise ValueError(f"--methods is empty; allowed: {', '.join(allowed)}")
+        raise ReplayError(f"--methods is empty; allowed: {', '.join(allowed)}")
     bad = [m for m in methods if m not in allowed]
     if bad:
-        raise ValueError(f"--methods: unknown method {', '.join(map(repr, bad))}; this run has: "
+        raise ReplayError(f"--methods: unknown method {', '.join(map(repr, bad))}; this run has: "
                          f"{', '.join(allowed)}")
     return list(dict.fromkeys(methods))
 
@@ -214,15 +218,18 @@ def record(run_dir: str | Path, out_path: str | Path | None = None, methods=None
     """Write the Rerun recording of the run directory ``run_dir`` to ``out_path``
     (default RUN_DIR/replay.rrd): every frame, or those of the first ``max_s``
     seconds; the corrected points and tracks of ``methods`` (default: all of the
-    run's). Checks everything first (ValueError, one line); the file appears only
+    run's). Checks everything first (ReplayError, one line); the file appears only
     when complete (written beside it, then renamed). Returns its path."""
     from .rundir import load_run
 
     if max_s is not None and not (max_s > 0 and math.isfinite(max_s)):
-        raise ValueError(f"--max-s must be a number of seconds > 0, got {max_s}")
+        raise ReplayError(f"--max-s must be a number of seconds > 0, got {max_s}")
     run_dir = Path(run_dir)
     out = check_out(run_dir / DEFAULT_NAME if out_path is None else out_path)
-    summary, truth, points, corrections, detections = load_run(run_dir)
+    try:
+        summary, truth, points, corrections, detections = load_run(run_dir)
+    except ValueError as exc:                   # not a (complete) run directory
+        raise ReplayError(str(exc)) from None
     chosen = check_methods(methods, run_methods(summary, corrections, detections))
     rate = float(summary.get("radar_spec", {}).get("frame_rate_hz", 10.0))
     n_frames = int(summary["frames"])
@@ -242,8 +249,11 @@ def record(run_dir: str | Path, out_path: str | Path | None = None, methods=None
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=rec_id)
     try:
         rec.save(tmp)
-        _log_static(rr, rec, summary)
-        _log_frames(rr, rec, truth, points, corrections, detections, chosen, n_frames, times)
+        # strict: a value rerun cannot log raises here instead of a warning and a gap
+        with rr.error_utils.catch_and_log_exceptions("tunnel-twin replay", strict=True):
+            _log_static(rr, rec, summary)
+            _log_frames(rr, rec, truth, points, corrections, detections, chosen, n_frames,
+                        times)
         rec.flush()
         rec.disconnect()                  # closes the file: its footer is written
         os.replace(tmp, out)
@@ -271,8 +281,7 @@ def _log_frames(rr, rec, truth, points, corrections, detections, methods, n_fram
 
     def radar_points(rows):
         return [rr.Points3D.columns(positions=_at(rows),
-                                    class_ids=point_class(rows["order"], rows["type"]),
-                                    radii=np.full(len(rows), 0.25)),
+                                    class_ids=point_class(rows["order"], rows["type"])),
                 rr.AnyValues.columns(snr_db=rows["snr_db"].to_numpy(float),
                                      v_d=rows["v_d"].to_numpy(float),
                                      order=rows["order"].to_numpy(np.int64),
@@ -280,58 +289,77 @@ def _log_frames(rr, rec, truth, points, corrections, detections, methods, n_fram
                                      vehicle_id=rows["vehicle_id"].astype(str).to_numpy())]
 
     _send_per_frame(rr, rec, "truth/boxes", truth, n_frames, times, boxes)
+    # the look of an entity, once (static: one value for all its instances at all times)
+    rec.log("radar/points", rr.Points3D.from_fields(radii=0.25), static=True)
     _send_per_frame(rr, rec, "radar/points", points, n_frames, times, radar_points)
     for i, m in enumerate(methods):
         color = METHOD_COLORS[i % len(METHOD_COLORS)]
+        part = rr.escape_entity_path_part(m)
+        rec.log(f"methods/{part}/corrected", rr.Points3D.from_fields(colors=color, radii=0.2),
+                static=True)
+        rec.log(f"methods/{part}/tracks", rr.Points3D.from_fields(colors=color, radii=0.6),
+                static=True)
+        rec.log(f"methods/{part}/trails", rr.LineStrips3D.from_fields(colors=color, radii=0.1),
+                static=True)
         c = corrections[(corrections["method"] == m) & corrections["is_ghost"]
                         & corrections["cx"].notna() & (corrections["frame"] < n_frames)]
 
-        def corrected(rows, color=color):
-            return [rr.Points3D.columns(positions=_at(rows, "cx", "cy"),
-                                        colors=np.tile(color, (len(rows), 1)),
-                                        radii=np.full(len(rows), 0.2)),
+        def corrected(rows):
+            return [rr.Points3D.columns(positions=_at(rows, "cx", "cy")),
                     rr.AnyValues.columns(point=rows["point"].to_numpy(np.int64))]
 
         d = detections[(detections["method"] == m) & (detections["frame"] < n_frames)]
 
-        def tracks(rows, m=m, color=color):
+        def tracks(rows, m=m):
             return [rr.Points3D.columns(positions=_at(rows),
-                                        colors=np.tile(color, (len(rows), 1)),
-                                        radii=np.full(len(rows), 0.6),
                                         labels=(f"{m} #" + rows["track_id"].astype(str)).tolist()),
                     rr.AnyValues.columns(track_id=rows["track_id"].to_numpy(np.int64),
                                          vx=rows["vx"].to_numpy(float),
                                          vy=rows["vy"].to_numpy(float))]
 
-        def trail_strips(rows, color=color):
-            return [rr.LineStrips3D.columns(strips=rows["trail"].tolist(),
-                                            colors=np.tile(color, (len(rows), 1)),
-                                            radii=np.full(len(rows), 0.1))]
+        xyz, start, stop = trail_windows(d)
+        d = d.assign(trail_start=start, trail_stop=stop)
 
-        part = rr.escape_entity_path_part(m)
+        def trail_strips(rows, xyz=xyz):
+            strips = _strips(xyz, rows["trail_start"].to_numpy(), rows["trail_stop"].to_numpy(),
+                             rr.components.LineStrip3DBatch._ARROW_DATATYPE)
+            return [rr.LineStrips3D.columns(strips=strips)]
+
         _send_per_frame(rr, rec, f"methods/{part}/corrected", c, n_frames, times, corrected)
         _send_per_frame(rr, rec, f"methods/{part}/tracks", d, n_frames, times, tracks)
-        d = d.assign(trail=pd.Series(trails(d), index=d.index, dtype=object))
         _send_per_frame(rr, rec, f"methods/{part}/trails", d, n_frames, times, trail_strips)
 
 
-def trails(det: pd.DataFrame, n: int | None = None) -> list[np.ndarray]:
-    """For each row of ``det`` (one method's detections), its track's positions over
-    the last ``n`` frames (default TRAIL_FRAMES) up to the row's own, oldest first,
-    (k, 3) at POINT_Z_M."""
+def trail_windows(det: pd.DataFrame, n: int | None = None):
+    """The trails of one method's detections ``det``: for each row, its track's
+    positions over the last ``n`` frames (default TRAIL_FRAMES) up to the row's own
+    are ``xyz[start:stop]``, oldest first. Returns (xyz (K, 3) at POINT_Z_M, start,
+    stop), start and stop aligned with the rows of ``det``."""
     n = TRAIL_FRAMES if n is None else n
-    if not len(det):
-        return []
     tid = det["track_id"].to_numpy(np.int64)
     f = det["frame"].to_numpy(np.int64)
-    order = np.lexsort((f, tid))
+    order = np.lexsort((f, tid))                     # by track, then frame
     xyz = _at(det)[order]
+    if not len(det):
+        return xyz, np.zeros(0, np.int64), np.zeros(0, np.int64)
     # one sorted key per (track, frame): a row's window starts at the first key of its
     # track with frame > f - n (span > the largest frame + n keeps tracks apart)
     span = int(f.max()) + n + 1
     key = (tid[order] - tid.min()) * span + f[order]
-    start = np.searchsorted(key, key - n + 1)
-    out: list[np.ndarray] = [xyz[:0]] * len(order)
-    for j, (a, i) in enumerate(zip(start, order)):
-        out[i] = xyz[a:j + 1]
-    return out
+    start, stop = np.zeros(len(det), np.int64), np.zeros(len(det), np.int64)
+    start[order] = np.searchsorted(key, key - n + 1)
+    stop[order] = np.arange(len(det)) + 1
+    return xyz, start, stop
+
+
+def _strips(xyz: np.ndarray, start: np.ndarray, stop: np.ndarray, arrow_type):
+    """The line strips xyz[start[i]:stop[i]] as one Arrow list array of ``arrow_type``
+    (rerun's LineStrip3D), built without a Python loop over the strips."""
+    import pyarrow as pa
+
+    lengths = stop - start
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
+    idx = np.arange(offsets[-1]) - np.repeat(offsets[:-1], lengths) + np.repeat(start, lengths)
+    values = pa.FixedSizeListArray.from_arrays(
+        pa.array(xyz[idx].astype(np.float32).ravel()), type=arrow_type.value_type)
+    return pa.ListArray.from_arrays(pa.array(offsets), values, type=arrow_type)
