@@ -106,13 +106,15 @@ def check_methods(methods, allowed: list[str]) -> list[str]:
     """``methods`` (None: all ``allowed``) checked against the run's methods."""
     if methods is None:
         return list(allowed)
-    methods = [m for m in methods]
+    methods = list(methods)
     if not methods:
         raise ReplayError(f"--methods is empty; allowed: {', '.join(allowed)}")
     bad = [m for m in methods if m not in allowed]
     if bad:
-        raise ReplayError(f"--methods: unknown method {', '.join(map(repr, bad))}; this run has: "
-                         f"{', '.join(allowed)}")
+        from detector.params import nearest_name
+
+        raise ReplayError(f"--methods: unknown method {bad[0]!r}{nearest_name(bad[0], allowed)}; "
+                          f"this run has: {', '.join(allowed)}")
     return list(dict.fromkeys(methods))
 
 
@@ -236,6 +238,9 @@ def record(run_dir: str | Path, out_path: str | Path | None = None, methods=None
     times = frame_times(n_frames, rate, truth, points, detections)
     if max_s is not None:
         n_frames = int(np.searchsorted(times, max_s + 1e-9, side="right"))
+        if n_frames == 0:
+            raise ReplayError(f"--max-s {max_s:g} holds no frame: the first is at "
+                              f"t = {times[0]:g} s")
         times = times[:n_frames]
     truth = truth[truth["frame"] < n_frames]
     points = points[points["frame"] < n_frames]
