@@ -71,9 +71,13 @@ def read(path):
 
 
 @pytest.fixture(scope="module")
-def recording(run_dir, tmp_path_factory):
-    path = record(run_dir, tmp_path_factory.mktemp("rrd") / "all.rrd")
-    return read(path)
+def rrd(run_dir, tmp_path_factory):
+    return record(run_dir, tmp_path_factory.mktemp("rrd") / "all.rrd")
+
+
+@pytest.fixture(scope="module")
+def recording(rrd):
+    return read(rrd)
 
 
 def flat(df: pd.DataFrame, col: str) -> np.ndarray:
@@ -126,6 +130,26 @@ def test_the_legend_names_every_class_logged(recording):
     assert set(flat(temporal["radar/points"], "Points3D:class_ids")) <= set(labels)
     boxes = static["truth/boxes"]["AnnotationContext:context"][0]
     assert {c["class_description"]["info"]["label"] for c in boxes} == {"visible", "occluded"}
+
+
+def test_a_default_layout_and_a_legend_come_with_it(rrd, recording):
+    from rerun.chunk import RrdReader
+
+    static, _ = recording
+    text = static["legend"]["TextDocument:text"][0]
+    for k in CLASS_OF.values():
+        assert f"| {k} |" in text
+    assert "raw:" in text and "mmtunnel:" in text and "occluded vehicle" in text
+    # the blueprint: a 3D view (its eye set) and the legend's text view
+    reader = RrdReader(rrd)
+    (blueprint,) = reader.blueprints()
+    kinds, paths = [], []
+    for chunk in reader.stream(store=blueprint):
+        paths.append(chunk.entity_path)
+        d = chunk.to_record_batch().to_pydict()
+        kinds += [k for row in d.get("ViewBlueprint:class_identifier", []) for k in row]
+    assert sorted(kinds) == ["3D", "TextDocument"]
+    assert any(p.endswith("/EyeControls3D") for p in paths)
 
 
 def test_truth_boxes_are_the_vehicles_occluded_ones_marked(recording, tables):

@@ -19,7 +19,11 @@ entity                         what
 ``methods/<m>/corrected``      method m's corrected positions of the points it flagged ghost
 ``methods/<m>/tracks``         method m's confirmed tracks (labels: track id)
 ``methods/<m>/trails``         each track's last TRAIL_FRAMES positions, a line strip
+``legend``                     the colour legend (markdown)
 =============================  ===========================================================
+
+A default blueprint lays out one 3D view (the eye behind and above the radar, along
+its boresight) and the legend beside it; the viewer's own layout tools change it.
 
 Per-frame entities are logged for every frame (an empty frame clears the last
 one, so scrubbing never shows a stale frame) on two timelines: ``frame`` (the
@@ -180,6 +184,44 @@ def _log_static(rr, rec, summary: dict) -> None:
         static=True)
 
 
+#: names of the colours above, for the legend
+COLOR_NAMES = {(150, 150, 150): "grey", (230, 40, 40): "red", (255, 150, 0): "orange",
+               (0, 200, 230): "cyan", (150, 100, 255): "violet", (0, 170, 0): "green",
+               (150, 0, 170): "purple", (255, 215, 0): "gold", (0, 120, 255): "blue",
+               (255, 90, 200): "pink", (0, 220, 120): "mint", (255, 120, 40): "tangerine",
+               (170, 120, 255): "lavender", (0, 200, 200): "teal", (200, 200, 200): "silver"}
+
+
+def _hex(rgb) -> str:
+    return f"{COLOR_NAMES.get(tuple(rgb), '')} #%02x%02x%02x".strip() % tuple(rgb)
+
+
+def legend(methods: list[str]) -> str:
+    """The colour legend (markdown) of the points, the boxes and the methods."""
+    rows = ["| colour | class | what |", "|---|---|---|"]
+    rows += [f"| {_hex(c)} | {k} | {lab} |" for k, (lab, c) in POINT_CLASSES.items()]
+    rows += [f"| {_hex(c)} | box {k} | {lab} vehicle |" for k, (lab, c) in BOX_CLASSES.items()]
+    rows += [f"| {_hex(METHOD_COLORS[i % len(METHOD_COLORS)])} | | {m}: corrected points, "
+             f"tracks, trails |" for i, m in enumerate(methods)]
+    return ("# tunnel-twin replay\n\nRadar points: class id = 10 x order + type "
+            "(docs/data-contract.md).\n\n" + "\n".join(rows) + "\n")
+
+
+def _blueprint(pose: dict):
+    """One 3D view of everything, the eye behind and above the radar looking along its
+    boresight, and the legend beside it."""
+    import rerun.blueprint as rrb
+
+    look = np.array([math.cos(pose["yaw"]), math.sin(pose["yaw"]), 0.0])
+    xyz = np.array([pose["x"], pose["y"], pose["z"]], dtype=float)
+    eye = rrb.EyeControls3D(position=xyz - 25.0 * look + [0, 0, 12.0],
+                            look_target=xyz + 120.0 * look - [0, 0, xyz[2]], eye_up=(0, 0, 1))
+    return rrb.Blueprint(rrb.Horizontal(
+        rrb.Spatial3DView(origin="/", contents=["+ /**", "- /legend"], name="tunnel",
+                          eye_controls=eye),
+        rrb.TextDocumentView(origin="/legend", name="legend"), column_shares=[5, 1]))
+
+
 def fov_fan(pose: dict, radar: dict, n_arc: int = 33) -> np.ndarray:
     """The field of view as one closed line strip in the horizontal plane at the
     radar's height: the min-range arc, the far edge, the max-range arc back, (n, 3)."""
@@ -253,7 +295,7 @@ def record(run_dir: str | Path, out_path: str | Path | None = None, methods=None
     tmp = out.with_name(f".{out.name}.{rec_id}.tmp")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=rec_id)
     try:
-        rec.save(tmp)
+        rec.save(tmp, default_blueprint=_blueprint(summary["radar_pose"]))
         # strict: a value rerun cannot log raises here instead of a warning and a gap
         with rr.error_utils.catch_and_log_exceptions("tunnel-twin replay", strict=True):
             _log_static(rr, rec, summary)
@@ -293,6 +335,8 @@ def _log_frames(rr, rec, truth, points, corrections, detections, methods, n_fram
                                      type=rows["type"].to_numpy(np.int64),
                                      vehicle_id=rows["vehicle_id"].astype(str).to_numpy())]
 
+    rec.log("legend", rr.TextDocument(legend(methods), media_type=rr.MediaType.MARKDOWN),
+            static=True)
     _send_per_frame(rr, rec, "truth/boxes", truth, n_frames, times, boxes)
     # the look of an entity, once (static: one value for all its instances at all times)
     rec.log("radar/points", rr.Points3D.from_fields(radii=0.25), static=True)
