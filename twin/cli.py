@@ -537,18 +537,18 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run_dir", help="a run directory (tunnel-twin run --out)")
     pl.add_argument("--no-gif", action="store_true", help="no replay.gif (the slow part)")
     pl.set_defaults(func=cmd_plot)
-    rr = sub.add_parser("replay", help="a scrubbable 3D replay of a run directory: a Rerun "
-                                       "recording (.rrd)")
-    rr.add_argument("run_dir", help="a run directory (tunnel-twin run --out)")
-    rr.add_argument("--out", metavar="PATH",
-                    help="the .rrd file to write, in an existing folder (default "
-                         "RUN_DIR/replay.rrd)")
-    rr.add_argument("--max-s", type=float, metavar="S",
-                    help="only the first S seconds of the run (default: all of it)")
-    rr.add_argument("--methods", metavar="LIST",
-                    help="comma-separated methods whose corrected points and tracks go in "
-                         "(default: all of the run's)")
-    rr.set_defaults(func=cmd_replay)
+    rpl = sub.add_parser("replay", help="a scrubbable 3D replay of a run directory: a Rerun "
+                                        "recording (.rrd)")
+    rpl.add_argument("run_dir", help="a run directory (tunnel-twin run --out)")
+    rpl.add_argument("--out", metavar="PATH",
+                     help="the .rrd file to write, in an existing folder (default "
+                          "RUN_DIR/replay.rrd)")
+    rpl.add_argument("--max-s", type=float, metavar="S",
+                     help="only the first S seconds of the run (default: all of it)")
+    rpl.add_argument("--methods", metavar="LIST",
+                     help="comma-separated methods whose corrected points and tracks go in "
+                          "(default: all of the run's)")
+    rpl.set_defaults(func=cmd_replay)
     sw = sub.add_parser("sweep", help="run a what-if sweep (resumable)")
     sw.add_argument("sweep", nargs="?", help="SWEEP.toml")
     sw.add_argument("--out", required=True, help="sweep folder (results.parquet, runs/)")
