@@ -7,7 +7,8 @@ file's SUMO network and print its path), ``run`` (a scenario's run directory),
 directory's SUMO files), ``budget`` (the
 headroom of ghost correction: truth-assisted oracles per stage), ``suite`` (every scenario
 of a folder against its [expect] bounds), ``plot`` (PNGs and a replay of a run
-directory), ``sweep`` and ``report`` (what-if sweeps and their tables with
+directory), ``replay`` (a 3D Rerun recording of a run directory),
+``sweep`` and ``report`` (what-if sweeps and their tables with
 confidence intervals), ``coverage`` (coverage maps of radar poses), ``model`` (the
 detector's segmented tunnel model as JSON) and ``detect`` (a detector method on a
 recorded points table).
@@ -333,6 +334,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.plots:
         from twin.plots import plot_run
         plot_run(args.out, gif=True)
+        from twin.replay import record
+        record(args.out)                          # RUN_DIR/replay.rrd
     if not args.quiet:
         print(_table(summary))
         print(f"\nrun directory: {args.out}")
@@ -450,6 +453,21 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from twin.replay import ReplayError, record
+
+    methods = None if args.methods is None else [m.strip() for m in args.methods.split(",")
+                                                 if m.strip()]
+    try:
+        path = record(args.run_dir, args.out, methods=methods, max_s=args.max_s)
+    except ReplayError as exc:          # bad input; anything else is a crash (exit 3)
+        raise SystemExit(f"tunnel-twin replay: {exc}") from None
+    print(f"written: {path}")
+    print(f"open it with: rerun {path}  (the Rerun viewer, installed with rerun-sdk; it needs "
+          f"a display: on a headless machine copy the file)")
+    return 0
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from twin.scenario import ScenarioError
     from twin.sweep import SweepError, load_sweep, rebuild_results, run_sweep
@@ -535,7 +553,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a scenario, write its run directory")
     r.add_argument("scenario", help="the scenario's TOML file")
     r.add_argument("--out", required=True, help="the run directory to write")
-    r.add_argument("--plots", action="store_true", help="also write the plots and the replay")
+    r.add_argument("--plots", action="store_true",
+                   help="also write the plots, the replay GIF and the 3D replay (replay.rrd)")
     r.add_argument("--gui", action="store_true",
                    help="then open sumo-gui on the run's sumo/run.sumocfg (needs a display)")
     r.add_argument("--force", action="store_true",
@@ -587,6 +606,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="replay the first S simulated seconds (60; a longer run is cut "
                          "with a note on stderr)")
     pl.set_defaults(func=cmd_plot)
+    rpl = sub.add_parser("replay", help="a scrubbable 3D replay of a run directory: a Rerun "
+                                        "recording (.rrd)")
+    rpl.add_argument("run_dir", help="a run directory (tunnel-twin run --out)")
+    rpl.add_argument("--out", metavar="PATH",
+                     help="the .rrd file to write, in an existing folder (default "
+                          "RUN_DIR/replay.rrd)")
+    rpl.add_argument("--max-s", type=float, metavar="S",
+                     help="only the first S seconds of the run (default: all of it)")
+    rpl.add_argument("--methods", metavar="LIST",
+                     help="comma-separated methods whose corrected points and tracks go in "
+                          "(default: all of the run's)")
+    rpl.set_defaults(func=cmd_replay)
     sw = sub.add_parser("sweep", help="run a what-if sweep (resumable)")
     sw.add_argument("sweep", nargs="?", help="SWEEP.toml")
     sw.add_argument("--out", required=True, help="sweep folder (results.parquet, runs/)")

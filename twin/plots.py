@@ -206,7 +206,7 @@ def _extrap(x, xp, fp) -> np.ndarray:
 def _run_sensing(summary: dict, truth: pd.DataFrame | None) -> tuple[float, float]:
     """The sensing region of a run: summary["sensing_m"] when recorded, else the
     detector's default (50, 350) m widened to every in-region truth row's ds (a run
-    directory does not record [detector.algorithm] sensing_m yet)."""
+    directory written before summary.json recorded [detector.algorithm] sensing_m)."""
     if summary.get("sensing_m"):
         near, far = summary["sensing_m"]
         return float(near), float(far)

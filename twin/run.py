@@ -244,6 +244,9 @@ def summarize(scn: Scenario, truth, points, corrections, detections, busy=None,
         "tunnel": scn.tunnel.to_dict() | {"x_end": scn.tunnel.x_end},
         "radar_pose": {"x": pose.x, "y": pose.y, "z": pose.z, "yaw": pose.yaw},
         "radar_spec": scn.radar_spec.to_dict(),
+        # the sensing region's near/far, m from the radar along the road (the in-region
+        # rule's; the plots' window)
+        "sensing_m": list(scn.algorithm.sensing_m),
         "points": int(n_points if n_points is not None else len(points)),
         "truth_vehicle_frames_in_region": int(truth["in_region"].sum()) if len(truth) else 0,
         "occluded_vehicle_frames_in_region": int((truth["in_region"] & truth["occluded"]).sum())

@@ -91,7 +91,7 @@ SCHEMAS: dict[str, pa.Schema] = {
 #: the fifth file: summary.json's top-level keys of a twin run (``sumo``,
 #: ``stage_seconds`` and ``loop_frames_per_s`` too when measured)
 SUMMARY_KEYS = ("format_version", "scenario", "source", "seed", "frames", "duration_s",
-                "placement", "tunnel", "radar_pose", "radar_spec", "points",
+                "placement", "tunnel", "radar_pose", "radar_spec", "sensing_m", "points",
                 "truth_vehicle_frames_in_region", "occluded_vehicle_frames_in_region",
                 "methods")
 
