@@ -96,28 +96,101 @@ class CtrlC(GhostRemovalPlugin):
 
 class RunMarker(GhostRemovalPlugin):
     """Appends one line per run started (the radar pose it was given) to the file
-    named by TUNNEL_TWIN_TEST_MARKER: how often each run ran, across processes. With
+    named by TUNNEL_TWIN_TEST_MARKER: how often each run ran, across processes. The
+    line is written at the run's second frame (t = 0.2 s): the plugin check's instance
+    sees only its test frames at t = 0 and 0.1 s (twin.plugins.check_plugin). With
     TUNNEL_TWIN_TEST_SLOW (seconds), every frame after t = 6 s takes that long more:
     a run that is surely still going when its sweep is killed."""
 
     def __init__(self, params):
         import json
-        import os
 
         super().__init__(params)
-        line = json.dumps(params.radar.to_dict(), sort_keys=True) + "\n"
-        fd = os.open(os.environ["TUNNEL_TWIN_TEST_MARKER"],
-                     os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        try:
-            os.write(fd, line.encode())
-        finally:
-            os.close(fd)
+        self.line = json.dumps(params.radar.to_dict(), sort_keys=True) + "\n"
 
     def process(self, points, t):
         import os
         import time
 
+        if self.line and t > 0.15:
+            fd = os.open(os.environ["TUNNEL_TWIN_TEST_MARKER"],
+                         os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            try:
+                os.write(fd, self.line.encode())
+            finally:
+                os.close(fd)
+            self.line = None
+
         slow = float(os.environ.get("TUNNEL_TWIN_TEST_SLOW", "0"))
         if slow and t > 6.0:
             time.sleep(slow)
+        return super().process(points, t)
+
+
+# -- returns of every accepted kind, and bad ones (tests/test_plugin_hook.py) -----------
+
+class DataFrameTracks(GhostRemovalPlugin):
+    """ghost_removal's tracks as a pandas DataFrame (and its corrected points as one)."""
+
+    def process(self, points, t):
+        import pandas as pd
+
+        res = self.det.process(points, t)
+
+        class Out:
+            tracks = pd.DataFrame({f: res.tracks[f] for f in ("track_id", "x", "y", "vx", "vy")})
+            is_ghost = pd.Series(res.is_ghost)
+            corrected = pd.DataFrame({"cx": res.corrected[:, 0], "cy": res.corrected[:, 1]})
+
+        return Out()
+
+
+class DictTracks(GhostRemovalPlugin):
+    """ghost_removal's tracks as a dict of arrays (track_id, x, y only)."""
+
+    def process(self, points, t):
+        tr = self.det.process(points, t).tracks
+        return {"track_id": tr["track_id"], "x": tr["x"], "y": tr["y"]}
+
+
+class ReturnsText:
+    def process(self, points, t):
+        return "no tracks today"
+
+
+class NoTrackId:
+    def process(self, points, t):
+        import pandas as pd
+
+        return pd.DataFrame({"x": [1.0], "y": [2.0]})
+
+
+class WrongGhostLength(GhostRemovalPlugin):
+    def process(self, points, t):
+        res = self.det.process(points, t)
+        return detector.FrameResult(res.is_ghost[:-1] if len(points) else np.ones(1, bool),
+                                    res.corrected, res.tracks)
+
+
+class FailsOnEmpty:
+    """Breaks on a frame without points (numpy's max of nothing), as empty frames come."""
+
+    def process(self, points, t):
+        top = points[:, 0].max()
+        return np.zeros(0, detector.TRACK_DTYPE) if top < 0 else np.zeros(0, detector.TRACK_DTYPE)
+
+
+class CallLog(GhostRemovalPlugin):
+    """Records (instance number, t, number of points) of every call, class-wide."""
+
+    calls: list = []
+    made = 0
+
+    def __init__(self, params):
+        super().__init__(params)
+        CallLog.made += 1
+        self.k = CallLog.made
+
+    def process(self, points, t):
+        CallLog.calls.append((self.k, round(float(t), 6), len(points)))
         return super().process(points, t)

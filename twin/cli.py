@@ -157,6 +157,8 @@ def cmd_detect(args: argparse.Namespace) -> int:
     from detector import Algorithm, DetectorParams, DetectorRadar, Plus
     from detector.params import nearest_name
     from twin.detect import detect_log
+    from twin.plugins import check_plugin
+    from twin.scenario import ScenarioError, load_plugin, plugins_importable
 
     # the tables a --params file may hold
     PARAMS_TABLES = ("algorithm", "plus")
@@ -197,6 +199,13 @@ def cmd_detect(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise fail(f"--tunnel {args.tunnel}: {exc}") from None
     radar_tbl = table_of("--radar", args.radar, "radar")
+    plugins = tuple(args.plugin or ())
+    plugins_importable()                  # the working directory, after installed packages
+    for spec in plugins:
+        try:
+            load_plugin(spec, "--plugin")
+        except ScenarioError as exc:
+            raise fail(str(exc).replace("--plugin: [detector] plugin", "--plugin")) from None
     algo_tbl, plus_tbl = {}, {}
     if args.params:
         try:
@@ -226,7 +235,10 @@ def cmd_detect(args: argparse.Namespace) -> int:
         radar = DetectorRadar.from_dict(radar_tbl)
         params = DetectorParams(tunnel, radar, Algorithm.from_dict(algo_tbl),
                                 Plus.from_dict(plus_tbl))
-        summary = detect_log(args.points, params, args.method, args.out, args.frames)
+        for spec in plugins:      # a bad return fails here, before the log is read
+            check_plugin(spec, params)
+        summary = detect_log(args.points, params, args.method, args.out, args.frames,
+                             plugins=plugins)
     except (ValueError, OSError) as exc:
         raise fail(exc) from None
     if not args.quiet:
@@ -234,7 +246,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
     if not args.no_plot:
         from twin.plots import bird_eye, log_scene
 
-        path = bird_eye(args.out, log_scene(args.out), args.method[0])
+        path = bird_eye(args.out, log_scene(args.out), next(iter(summary["methods"])))
         if not args.quiet:
             print(f"written: {path}", file=sys.stderr)
     return 0
@@ -277,12 +289,15 @@ def _run_checked(cmd: str, scn, out: Path, quiet: bool) -> dict:
     """twin.run.run, a vehicle SUMO dropped as the one-line error of ``cmd``, and a
     note (stderr) naming scripted vehicles still waiting to be inserted at the end."""
     from sumo_networks.simulation import VehicleLostError
+    from twin.plugins import PluginCheckError
     from twin.run import run
 
     try:
         summary = run(scn, out, quiet=quiet)
     except VehicleLostError as exc:   # the run went wrong, not its input: a crash
         raise _exit(EXIT_CRASHED, f"tunnel-twin {cmd}: {exc}") from None
+    except PluginCheckError as exc:   # a plugin failed on the test frames: bad input
+        raise SystemExit(f"tunnel-twin {cmd}: {exc}") from None
     sumo = summary.get("sumo", {})
     if sumo.get("scripted_not_departed") and not quiet:
         ids = sumo["scripted_not_departed_ids"]
@@ -649,7 +664,10 @@ def build_parser() -> argparse.ArgumentParser:
     dt.add_argument("--radar", required=True, help="TOML with the radar pose: x, y, z, yaw")
     dt.add_argument("--params", help="TOML with an [algorithm] table of overrides")
     dt.add_argument("--method", action="append", default=None,
-                    help="method (repeatable; default mmtunnel)")
+                    help="method (repeatable; default mmtunnel, or none with --plugin)")
+    dt.add_argument("--plugin", action="append", default=None, metavar="MODULE:CLASS",
+                    help="your detector too (repeatable): process(points, t) -> tracks; "
+                         "found on the path, or in the working directory")
     dt.add_argument("--out", required=True, help="output folder")
     dt.add_argument("--frames", type=int, default=None,
                     help="the log's frame count (frames 0..N-1): frames after its last point "
@@ -712,7 +730,8 @@ def main(argv: list[str] | None = None) -> int:
     restore = _sticky_ctrl_c()
     try:
         if command == "detect" and not args.method:
-            args.method = ["mmtunnel"]
+            # without --method: mmtunnel, unless plugins are given (then only they run)
+            args.method = [] if args.plugin else ["mmtunnel"]
         if command == "sweep" and not args.sweep and not args.rebuild:
             raise SystemExit("tunnel-twin sweep: give SWEEP.toml (or --rebuild with --out)")
         if getattr(args, "duration", None) is not None and args.duration <= 0:

@@ -17,7 +17,9 @@ import pandas as pd
 import detector
 from detector import DetectorParams
 
+from .plugins import PluginAdapter
 from .rundir import BlockWriter, Region, _empty, check_target, land, staging
+from .scenario import plugin_name
 
 REQUIRED = ("x", "y", "v_d")
 
@@ -150,14 +152,16 @@ def _frame_bounds(points: pd.DataFrame, max_fill: int, n_frames: int | None = No
 
 
 def method_tables(points: pd.DataFrame, params: DetectorParams, method: str, region: Region,
-                  bounds: tuple | None = None) -> Iterator[tuple[str, pd.DataFrame, int]]:
+                  bounds: tuple | None = None, plugin: str | None = None
+                  ) -> Iterator[tuple[str, pd.DataFrame, int]]:
     """Run ``method`` over the whole log, block by block (:data:`BLOCK_FRAMES`).
     Yields ("corrections", rows of a block, non-finite points dropped in it) per
     block, then ("detections", all of the method's rows, 0) once: its stations s
     are computed on all its tracks at once, as the table builders of twin.rundir
     do (the geometry's Newton iterations stop on the whole array). ``point`` is the
-    row of ``points``; s, ds, in_region follow the twin's rule (twin.rundir)."""
-    det = detector.make(method, params)
+    row of ``points``; s, ds, in_region follow the twin's rule (twin.rundir). With
+    ``plugin`` (``module:Class``), that is run (twin.plugins), named ``method``."""
+    det = detector.make(method, params) if plugin is None else PluginAdapter(plugin, params)
     if bounds is None:
         bounds = _frame_bounds(points, params.algorithm.max_misses + 1)
     bounds, frame_of, t_of = bounds                  # per frame: rows, number and time
@@ -207,7 +211,7 @@ def _check_out(out: Path) -> None:
 
 
 def detect_log(points_path, params: DetectorParams, methods, out_dir,
-               n_frames: int | None = None) -> dict:
+               n_frames: int | None = None, plugins=()) -> dict:
     """The ``tunnel-twin detect`` job: read, run every method, write corrections.parquet,
     detections.parquet and a small summary.json, landed like a run directory
     (twin.rundir.land: summary.json last; if anything fails, ``out_dir`` is left as
@@ -221,6 +225,15 @@ def detect_log(points_path, params: DetectorParams, methods, out_dir,
         if m not in detector.METHODS:
             detector.make(m, params)  # raises the clear error
     methods = list(dict.fromkeys(methods))
+    # (name, plugin spec or None) of everything that runs: the methods, then the plugins
+    runs = [(m, None) for m in methods] + [(plugin_name(p), p) for p in dict.fromkeys(plugins)]
+    names = [n for n, _ in runs]
+    clash = sorted({n for n in names if names.count(n) > 1})
+    if clash:
+        raise ValueError(f"--plugin {clash[0]!r}: two detectors of one name (a method, or "
+                         f"plugins of one class name in two modules); rename one")
+    if not runs:
+        raise ValueError("nothing to run: give --method and/or --plugin")
     out = Path(out_dir)
     _check_out(out)
     check_target(out, TABLES_OF_DETECT)
@@ -245,9 +258,10 @@ def detect_log(points_path, params: DetectorParams, methods, out_dir,
         with staging(out) as tmp:
             writer = BlockWriter(tmp)
             try:
-                for m in methods:
+                for m, plugin in runs:
                     dropped = ghosts = tracks = 0
-                    for name, df, n_dropped in method_tables(points, params, m, region, bounds):
+                    for name, df, n_dropped in method_tables(points, params, m, region, bounds,
+                                                             plugin):
                         writer.write(name, df)
                         if name == "corrections":
                             dropped += n_dropped

@@ -9,8 +9,6 @@ summary.json is complete, and a run that fails leaves the previous one intact.
 
 from __future__ import annotations
 
-import contextlib
-import inspect
 import math
 import threading
 import time
@@ -26,16 +24,17 @@ from sumo_networks.simulation import Simulation
 
 from .bridge import detector_params
 from .oracle import ORACLES, Oracle
+from .plugins import PluginAdapter, PluginError, check_plugin
 from .progress import Progress
 from .rundir import (RUN_FORMAT_VERSION, SUMO_DIR, TABLES, BlockWriter, FrameRecord, Region,
                      block_tables, land, load_run, staging)
-from .scenario import Scenario, load_plugin, plugin_name
+from .scenario import Scenario, plugin_name
 from .scoring import score_method
 from .sumo_gui import write_gui_files
 
 # load_run and TABLES are read from here too (plots, notebooks)
-__all__ = ["CHUNK_FRAMES", "RUN_FORMAT_VERSION", "TABLES", "load_run", "radar_road", "run",
-           "simulate", "summarize"]
+__all__ = ["CHUNK_FRAMES", "RUN_FORMAT_VERSION", "TABLES", "PluginAdapter", "PluginError",
+           "load_run", "radar_road", "run", "simulate", "summarize"]
 
 
 #: Set by the CLI's Ctrl-C handler (twin.cli.main) before it raises KeyboardInterrupt. The
@@ -44,61 +43,6 @@ __all__ = ["CHUNK_FRAMES", "RUN_FORMAT_VERSION", "TABLES", "load_run", "radar_ro
 #: into a SystemError (twin.cli._interrupted), which a suite records as a failed case
 #: and goes on.
 INTERRUPTED = threading.Event()
-
-
-class PluginError(RuntimeError):
-    """A user's plugin ended its run by exiting (sys.exit, GeneratorExit): an error of
-    the run, never the command's own exit status."""
-
-
-@contextlib.contextmanager
-def _plugin_code(name: str, where: str):
-    """Run a plugin's code: its sys.exit() (or a GeneratorExit) becomes a PluginError;
-    its exceptions pass as they are; Ctrl-C stays Ctrl-C."""
-    try:
-        yield
-    except (SystemExit, GeneratorExit) as exc:
-        code = f"sys.exit({exc.code!r})" if isinstance(exc, SystemExit) else "GeneratorExit"
-        raise PluginError(f"plugin {name}: SystemExit: {code} inside the run (in its "
-                          f"{where})" if isinstance(exc, SystemExit) else
-                          f"plugin {name}: {code} inside the run (in its {where})") from None
-
-
-class PluginAdapter:
-    """A user's detector (``module:Class``) behind the pipeline's interface.
-
-    The class is constructed with the DetectorParams if its constructor takes an
-    argument, else with none. ``process(points, t)`` gets (n, 3) x, y, v_d and may
-    return a FrameResult-like object (``tracks`` with x, y, track_id; optional
-    ``is_ghost`` and ``corrected``) or the tracks array itself.
-    """
-
-    def __init__(self, spec: str, params):
-        cls = load_plugin(spec)
-        try:
-            takes = len(inspect.signature(cls).parameters) > 0
-        except (TypeError, ValueError):
-            takes = False
-        self.name = plugin_name(spec)
-        with _plugin_code(self.name, "__init__"):
-            self.obj = cls(params) if takes else cls()
-
-    def process(self, points: np.ndarray, t: float):
-        with _plugin_code(self.name, "process()"):
-            res = self.obj.process(points, t)
-        tracks = getattr(res, "tracks", res)
-        n = len(points)
-        tr = np.zeros(len(tracks), detector.TRACK_DTYPE)
-        names = getattr(getattr(tracks, "dtype", None), "names", None) or ()
-        for f in ("track_id", "x", "y", "vx", "vy"):
-            if f in names:
-                tr[f] = np.asarray(tracks[f])
-            elif f not in ("vx", "vy"):
-                raise ValueError(f"plugin {self.name}: tracks have no field {f!r} "
-                                 f"(need track_id, x, y; optional vx, vy)")
-        is_ghost = np.asarray(getattr(res, "is_ghost", np.zeros(n, bool)), bool)
-        corrected = np.asarray(getattr(res, "corrected", np.full((n, 2), np.nan)), float)
-        return detector.FrameResult(is_ghost, corrected, tr)
 
 
 def radar_road(scn: Scenario):
@@ -121,12 +65,14 @@ def simulate(scn: Scenario, quiet: bool = True, on_chunk=None, chunk_frames: int
     (the network, routes, events, a .sumocfg that replays them, SUMO's FCD output).
     Returns (truth, points, corrections, detections,
     busy, stage, sumo_stats), the tables None when streamed."""
-    net = build_network(scn.tunnel)
-    radar = Radar(scn.tunnel, scn.radar_spec, scn.radar_pose, seed=scn.radar_seed,
-                  published_pose=scn.published_pose)
     # the detector believes the pose the radar publishes through (plus its own errors)
     params = detector_params(scn.tunnel, scn.published_pose, scn.algorithm, scn.calibration,
                              scn.plus)
+    for p in scn.plugins:        # a bad return fails here, before SUMO or the radar starts
+        check_plugin(p, params)
+    net = build_network(scn.tunnel)
+    radar = Radar(scn.tunnel, scn.radar_spec, scn.radar_pose, seed=scn.radar_seed,
+                  published_pose=scn.published_pose)
     methods = {m: Oracle(m, params) if m in ORACLES else detector.make(m, params)
                for m in scn.methods}
     # the oracles read the truth of each point (twin.oracle); the rest never see it

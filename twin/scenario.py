@@ -170,10 +170,28 @@ def _one_line(text: str) -> str:
     return " ".join(text.split("\n"))
 
 
+def plugins_importable(*folders: str | Path) -> None:
+    """Let plugins (``module:Class``) be imported from ``folders`` and the working
+    directory: each is appended to sys.path (resolved, once), so a plugin module
+    beside the scenario file, or where the command runs, is found - after the
+    installed packages, so a file there never shadows one (a ``detector.py`` beside
+    a scenario is not the detector package). Processes spawned afterwards (suite
+    --workers, sweeps) inherit the path."""
+    import sys
+
+    for folder in (*folders, Path.cwd()):
+        p = str(Path(folder).resolve())
+        if p not in sys.path:
+            sys.path.append(p)
+
+
 def load(path: str | Path, duration_s: float | None = None, seed: int | None = None,
          methods=None) -> Scenario:
     """Read and validate a scenario file; ``duration_s``, ``seed`` and ``methods``
-    (each None: the file's) replace its figures for this run (:func:`with_overrides`)."""
+    (each None: the file's) replace its figures for this run (:func:`with_overrides`).
+    Plugins are found in the file's folder and the working directory too
+    (:func:`plugins_importable`)."""
+    plugins_importable(Path(path).parent)
     data = with_overrides(read_toml(path), duration_s=duration_s, seed=seed, methods=methods)
     return from_dict(data, source=str(path))
 

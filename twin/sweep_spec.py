@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .scenario import ScenarioError, from_dict, read_toml
+from .scenario import ScenarioError, from_dict, plugins_importable, read_toml
 
 _INDEX = re.compile(r"^(\w+)\[(\d+)\]$")
 #: most runs one sweep expands to: each run is one SUMO simulation (seconds to hours),
@@ -102,6 +102,7 @@ def load_sweep(path: str | Path) -> dict:
     """Read a sweep file (not yet expanded: see :func:`expand`)."""
     path = Path(path)
     spec = _read_toml(path, "sweep")
+    plugins_importable(path.parent)           # and beside the sweep file, and the cwd
     spec["_dir"] = str(path.parent.resolve())
     spec["_source"] = str(path)
     return spec
@@ -174,6 +175,7 @@ def expand(spec: dict) -> list[dict]:
     base = spec.get("base")
     if isinstance(base, str):
         p = Path(spec.get("_dir", ".")) / base
+        plugins_importable(p.parent)          # plugins beside the base scenario
         if not p.exists():
             raise SweepError(f"{src}: base scenario not found: {p}")
         base = _read_toml(p, "base scenario")
