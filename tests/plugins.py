@@ -32,6 +32,15 @@ class CrashingDetector:
         raise RuntimeError("firmware fault")
 
 
+class CrashesInTheRun:
+    """Passes the check on test frames (t = 0, 0.1 s), then fails in the run."""
+
+    def process(self, points, t):
+        if t > 0.15:
+            raise RuntimeError("firmware fault")
+        return np.zeros(0, detector.TRACK_DTYPE)
+
+
 class NoProcess:
     pass
 

@@ -47,7 +47,7 @@ def test_bad_input_is_exit_2_with_one_line_and_no_output_folder(tmp_path):
 
 
 def test_a_crash_after_start_is_exit_3_one_line_and_the_traceback_on_request(tmp_path):
-    p = scenario(tmp_path, detector={"methods": [], "plugins": ["plugins:CrashingDetector"]})
+    p = scenario(tmp_path, detector={"methods": [], "plugins": ["plugins:CrashesInTheRun"]})
     r = tunnel_twin("run", p, "--out", tmp_path / "o", cwd=tmp_path)
     assert r.returncode == cli.EXIT_CRASHED == 3
     line = r.stderr.strip()

@@ -585,7 +585,8 @@ def replay(out_dir: str | Path, scene: Scene | None = None, method: str | None =
     """An animated bird's-eye replay (DIR/replay.gif) of every ``every``-th frame of the
     first ``max_s`` simulated seconds (None: the whole run; a cut is said in ``note``,
     default stderr), playing in real time. ``progress``: an object with update(k) and
-    close() (default twin.run.Progress: a line on stderr after 2 s).
+    close() (default twin.progress.Progress: a bar with ETA on a terminal, plain lines
+    elsewhere, after 2 s).
 
     The still parts (road, radar, legend, axes) are rendered once; each frame restores
     that background and draws only what changes (Agg blitting), then Pillow writes
@@ -600,7 +601,7 @@ def replay(out_dir: str | Path, scene: Scene | None = None, method: str | None =
     if cut:
         (note or _stderr)(cut)
     if progress is None:
-        from .run import Progress
+        from .progress import Progress
 
         progress = Progress(len(frames), "replay.gif")
     fig, _, draw, dynamic = replay_figure(scene, method, frames, dpi)

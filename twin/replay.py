@@ -70,9 +70,13 @@ POINT_CLASSES = {
 #: class ids of the truth boxes (purple as in twin.plots' bird's-eye view)
 BOX_VISIBLE, BOX_OCCLUDED = 0, 1
 BOX_CLASSES = {BOX_VISIBLE: ("visible", (0, 170, 0)), BOX_OCCLUDED: ("occluded", (150, 0, 170))}
-#: the methods' colours, in the run's method order
-METHOD_COLORS = ((255, 215, 0), (0, 120, 255), (255, 90, 200), (0, 220, 120), (255, 120, 40),
-                 (170, 120, 255), (0, 200, 200), (200, 200, 200))
+def method_rgb(method: str) -> tuple[int, int, int]:
+    """A method's colour as in every plot (twin.plots.method_color), 0-255 RGB."""
+    from matplotlib.colors import to_rgb
+
+    from .plots import method_color
+
+    return tuple(int(round(255 * c)) for c in to_rgb(method_color(method)))
 
 
 class ReplayError(ValueError):
@@ -187,9 +191,7 @@ def _log_static(rr, rec, summary: dict) -> None:
 #: names of the colours above, for the legend
 COLOR_NAMES = {(150, 150, 150): "grey", (230, 40, 40): "red", (255, 150, 0): "orange",
                (0, 200, 230): "cyan", (150, 100, 255): "violet", (0, 170, 0): "green",
-               (150, 0, 170): "purple", (255, 215, 0): "gold", (0, 120, 255): "blue",
-               (255, 90, 200): "pink", (0, 220, 120): "mint", (255, 120, 40): "tangerine",
-               (170, 120, 255): "lavender", (0, 200, 200): "teal", (200, 200, 200): "silver"}
+               (150, 0, 170): "purple"}
 
 
 def _hex(rgb) -> str:
@@ -201,8 +203,8 @@ def legend(methods: list[str]) -> str:
     rows = ["| colour | class | what |", "|---|---|---|"]
     rows += [f"| {_hex(c)} | {k} | {lab} |" for k, (lab, c) in POINT_CLASSES.items()]
     rows += [f"| {_hex(c)} | box {k} | {lab} vehicle |" for k, (lab, c) in BOX_CLASSES.items()]
-    rows += [f"| {_hex(METHOD_COLORS[i % len(METHOD_COLORS)])} | | {m}: corrected points, "
-             f"tracks, trails |" for i, m in enumerate(methods)]
+    rows += [f"| {_hex(method_rgb(m))} | | {m}: corrected points, tracks, trails |"
+             for m in methods]
     return ("# tunnel-twin replay\n\nRadar points: class id = 10 x order + type "
             "(docs/data-contract.md).\n\n" + "\n".join(rows) + "\n")
 
@@ -341,8 +343,8 @@ def _log_frames(rr, rec, truth, points, corrections, detections, methods, n_fram
     # the look of an entity, once (static: one value for all its instances at all times)
     rec.log("radar/points", rr.Points3D.from_fields(radii=0.25), static=True)
     _send_per_frame(rr, rec, "radar/points", points, n_frames, times, radar_points)
-    for i, m in enumerate(methods):
-        color = METHOD_COLORS[i % len(METHOD_COLORS)]
+    for m in methods:
+        color = method_rgb(m)
         part = rr.escape_entity_path_part(m)
         rec.log(f"methods/{part}/corrected", rr.Points3D.from_fields(colors=color, radii=0.2),
                 static=True)
