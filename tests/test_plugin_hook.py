@@ -190,3 +190,17 @@ def test_detect_plugin_only_and_bad_plugins(log_files, tmp_path, capsys, monkeyp
         assert exc.value.code == cli.EXIT_BAD_INPUT and words in err, err
         assert err.count("\n") == 1 and not bad.exists()
     np.testing.assert_equal(len(list(tmp_path.iterdir())), 1)
+
+
+def test_the_example_plugin_runs_as_the_readme_says(tmp_path):
+    """examples/plugin: the plugin beside its scenario, run from elsewhere."""
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parent.parent / "examples" / "plugin" / "plugin-only.toml"
+    out = tmp_path / "o"
+    r = _cli("run", example, "--duration", "25", "--out", out, "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    import json
+
+    m = json.loads((out / "summary.json").read_text())["methods"]
+    assert list(m) == ["MyDetector"] and m["MyDetector"]["tp"] > 0
