@@ -95,6 +95,21 @@ def _incident_overlaps(events) -> None:
         seen.append((i, (e.lane, lo, hi, t0, t1)))
 
 
+def _closures_leave_a_lane(events, lanes: int) -> None:
+    """ValueError when lane closures shut every lane of an edge at one time: SUMO's
+    vehicles then have no valid route and the run dies mid-way (FatalTraCIError)."""
+    closures = [(i, e) for i, e in enumerate(events) if isinstance(e, LaneClosure)]
+    for edge in dict.fromkeys(e.edge for _, e in closures):
+        mine = [(i, e) for i, e in closures if e.edge == edge]
+        for _, a in mine:                       # all lanes shut at some time = at a begin
+            t = a.begin_s
+            shut = [(i, e) for i, e in mine if e.begin_s <= t < e.end_s]
+            if len({e.lane for _, e in shut}) >= lanes:
+                which = ", ".join(f"traffic.event[{i}]" for i, _ in shut)
+                raise ValueError(f"{which} (LaneClosure) close every lane of {edge!r} at "
+                                 f"t = {t:g} s; allowed: at least one lane open at all times")
+
+
 @dataclass(frozen=True)
 class ScriptedVehicle:
     """One scripted vehicle.
@@ -186,8 +201,7 @@ DEPART_STEP_S = 0.1
 def edge_speed_limit(events, posted_mps: float, edge: str, t: float) -> float:
     """The speed limit of ``edge`` during the simulation step starting at ``t``: the
     lowest of the SpeedLimit and StopAndGo phases active on it then, or the posted
-    limit when none is (what :class:`~sumo_networks.simulation.Simulation` sets
-    through libsumo each step)."""
+    limit when none is (:func:`event_changes` samples it at every step)."""
     want = math.inf
     for e in events:
         if getattr(e, "edge", None) != edge or not (e.begin_s <= t < e.end_s):
@@ -205,10 +219,10 @@ def event_changes(events, posted_mps: float, n_steps: int,
     """Every change the speed and lane events make, in step order: (k, "speed", edge,
     limit m/s) and (k, "closed", lane id, bool), where step k starts at t = k * step_s.
 
-    The one schedule of the congestion events: the live run applies it through
-    libsumo before each step (:class:`~sumo_networks.simulation.Simulation`) and a run
-    directory's ``events.add.xml`` holds it as SUMO variable speed signs and
-    rerouters (:func:`events_additional_xml`), so ``sumo -c run.sumocfg`` replays the
+    The one schedule of the congestion events: :func:`events_additional_xml` writes it
+    as SUMO variable speed signs and lane-closing rerouters, the additional file the
+    live run loads (:class:`~sumo_networks.simulation.Simulation`) and a run
+    directory's ``sumo/events.add.xml`` keeps, so ``sumo -c run.sumocfg`` replays the
     same traffic. At step 0 every edge and lane an event names is set once (the limit
     then in force, the lane open or closed); later only the changes."""
     edges = list(dict.fromkeys(e.edge for e in events
@@ -385,6 +399,7 @@ class Demand:
             else:
                 raise ValueError(f"{w}: unknown event type")
         _incident_overlaps(self.events)
+        _closures_leave_a_lane(self.events, spec.lanes)
         # scripted chains must fit on the road
         for i, st in enumerate(scripted_depart_stations(self.vehicles, spec)):
             length = vehicle_class(self.vehicles[i].vclass).length_m

@@ -203,3 +203,42 @@ class CallLog(GhostRemovalPlugin):
     def process(self, points, t):
         CallLog.calls.append((self.k, round(float(t), 6), len(points)))
         return super().process(points, t)
+
+
+class EmptyFrameNoColumns(GhostRemovalPlugin):
+    """pd.DataFrame(list of dicts): no columns at all on a frame without tracks."""
+
+    def process(self, points, t):
+        import pandas as pd
+
+        tr = self.det.process(points, t).tracks
+        return pd.DataFrame([{"track_id": int(r["track_id"]), "x": r["x"], "y": r["y"]}
+                             for r in tr])
+
+
+class HugeIds(GhostRemovalPlugin):
+    """Track ids above 2^53 (a float64 would merge neighbours)."""
+
+    def process(self, points, t):
+        tr = self.det.process(points, t).tracks
+        return {"track_id": tr["track_id"].astype(np.int64) + 2**60, "x": tr["x"],
+                "y": tr["y"]}
+
+
+class NanPosition:
+    def process(self, points, t):
+        return {"track_id": np.array([1]), "x": np.array([np.nan]), "y": np.array([0.0])}
+
+
+class TwoDimensional:
+    def process(self, points, t):
+        return {"track_id": np.array([[1, 2]]), "x": np.array([[1.0, 2.0]]),
+                "y": np.array([[0.0, 0.0]])}
+
+
+class InitFails:
+    def __init__(self, params):
+        raise OSError("calibration file missing")
+
+    def process(self, points, t):
+        return []

@@ -389,3 +389,18 @@ def test_detect_writes_its_bird_eye_and_plot_draws_a_log(entrance_run, tmp_path,
     with pytest.raises(SystemExit):
         cli.main(["plot", str(out), "--method", "raw"])
     assert "its methods: ghost_removal" in capsys.readouterr().err
+
+
+def test_plot_cli_max_s_and_method_reach_the_replay(entrance_run, tmp_path, capsys):
+    """`tunnel-twin plot DIR --method raw --max-s 1`: the GIF holds the frames of the
+    first second (every second frame) and the cut is said on stderr."""
+    import shutil
+
+    run_dir = tmp_path / "r"
+    shutil.copytree(entrance_run, run_dir)
+    assert cli.main(["plot", str(run_dir), "--method", "raw", "--max-s", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "replay covers 0-1 s of" in err
+    t = pd.read_parquet(run_dir / "truth.parquet").groupby("frame")["t"].first()
+    shown = len(range(0, int(((t - t.iloc[0]) < 1.0 - 1e-9).sum()), 2))
+    assert Image.open(run_dir / "replay.gif").n_frames == shown

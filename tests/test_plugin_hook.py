@@ -204,3 +204,63 @@ def test_the_example_plugin_runs_as_the_readme_says(tmp_path):
 
     m = json.loads((out / "summary.json").read_text())["methods"]
     assert list(m) == ["MyDetector"] and m["MyDetector"]["tp"] > 0
+
+
+@pytest.mark.parametrize("plugin, words", [
+    ("NanPosition", "tracks field 'x' holds a non-finite value"),
+    ("TwoDimensional", "tracks field 'track_id' has shape (1, 2)"),
+    ("InitFails", "constructing it raised OSError: calibration file missing"),
+])
+def test_more_bad_plugins_are_bad_input(tmp_path, capsys, plugin, words):
+    path = tmp_path / "s.toml"
+    path.write_text(tomli_w.dumps(scenario([f"plugins:{plugin}"])))
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"])
+    err = capsys.readouterr().err
+    assert exc.value.code == cli.EXIT_BAD_INPUT and f"plugin {plugin}: " in err and words in err
+
+
+def test_empty_returns_and_huge_ids(tmp_path):
+    from twin.plugins import frame_result
+
+    for empty in ([], pd.DataFrame(), np.zeros(0), {}):
+        assert len(frame_result(empty, 0, "p").tracks) == 0
+    ids = np.array([2**60 + 1, 2**60 + 2], dtype=np.int64)
+    res = frame_result({"track_id": ids, "x": [1.0, 2.0], "y": [0.0, 0.0]}, 0, "p")
+    assert res.tracks["track_id"].tolist() == ids.tolist()     # not rounded to one id
+    # a whole run with both
+    summary = run(from_dict(scenario(["plugins:EmptyFrameNoColumns", "plugins:HugeIds",
+                                      "plugins:GhostRemovalPlugin"], methods=[],
+                                     duration_s=6.0)))
+    m = summary["methods"]
+    for k in ("tp", "fp", "fn", "idf1"):
+        assert m["EmptyFrameNoColumns"][k] == m["HugeIds"][k] == m["GhostRemovalPlugin"][k]
+
+
+def test_suite_and_sweep_check_plugins_before_the_first_run(tmp_path, capsys):
+    folder = tmp_path / "suite"
+    folder.mkdir()
+    good = tmp_path / "marker"
+    (folder / "a-good.toml").write_text(tomli_w.dumps(scenario([]) | {"name": "a-good"}))
+    (folder / "b-bad.toml").write_text(tomli_w.dumps(scenario(["plugins:ReturnsText"])
+                                                     | {"name": "b-bad"}))
+    junit = tmp_path / "j.xml"
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["suite", str(folder), "--junit", str(junit), "--out", str(good)])
+    err = capsys.readouterr()
+    assert exc.value.code == cli.EXIT_BAD_INPUT
+    assert "b-bad.toml: plugin ReturnsText: process() returned tracks as str" in err.err
+    assert "a-good" not in err.out and not junit.exists() and not good.exists()
+    sweep = tmp_path / "sw.toml"
+    sweep.write_text(f'''name = "bad-plugin"
+base = "{folder / 'a-good.toml'}"
+[[axis]]
+key = "detector.plugins"
+values = [[], ["plugins:ReturnsText"]]
+''')
+    out = tmp_path / "sw"
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["sweep", str(sweep), "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert exc.value.code == cli.EXIT_BAD_INPUT and "plugin ReturnsText: process() returned" in err
+    assert not out.exists()

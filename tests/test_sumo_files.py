@@ -25,9 +25,9 @@ from twin import cli
 from twin.rundir import SUMO_DIR
 from twin.sumo_gui import RADAR_FILE, VIEW_FILE, gui_command, region_polygon
 
-#: a short run with every kind of event that goes through the additional file: a speed
-#: limit and a lane closure after the exit (a queue), stop-and-go in the tunnel, and an
-#: incident (written into the routes); flows of two classes
+#: a short run with every kind of event, where its vehicles are within 24 s: a speed
+#: limit on the approach, stop-and-go and a lane closure in the tunnel (the
+#: additional file), an incident (a vehicle of the routes); flows of two classes
 EVENTS = {
     "name": "events", "seed": 5, "duration_s": 24.0,
     "tunnel": {"preset": "straight"},
@@ -35,8 +35,8 @@ EVENTS = {
     "traffic": {
         "flow": [{"vclass": "car", "per_hour": 1800.0}, {"vclass": "box_truck", "per_hour": 300.0}],
         "event": [
-            {"kind": "speed_limit", "edge": "departure", "speed_mps": 4.0, "begin_s": 6.0},
-            {"kind": "lane_closure", "edge": "departure", "lane": 1, "begin_s": 5.0,
+            {"kind": "speed_limit", "edge": "approach", "speed_mps": 6.0, "begin_s": 6.0},
+            {"kind": "lane_closure", "edge": "tunnel", "lane": 1, "begin_s": 13.0,
              "end_s": 20.0},
             {"kind": "stop_and_go", "edge": "tunnel", "low_mps": 6.0, "high_mps": 16.0,
              "period_s": 8.0, "begin_s": 3.0},
@@ -100,8 +100,13 @@ def test_sumo_replays_the_saved_config_with_the_same_vehicles(events_run, tmp_pa
     # stopped stepping at its duration
     last = run_fcd[-1][0]
     assert again[:len(run_fcd)] == run_fcd and again[len(run_fcd)][0] > last
-    # the events did something: the incident stood, the closed lane emptied
+    # the events did something: the incident stood; the approach's limit of 6 m/s from
+    # 6 s held from 10 s on (SUMO's speed factors reach ~1.3 x the limit), where
+    # vehicles drove above 15 m/s before
     assert any(r[1].startswith("incident") and r[4] == 0.0 for r in again)
+    approach = [(t, v) for t, _, _, _, v, lane in again if lane.startswith("approach")]
+    assert max(v for t, v in approach if t < 6.0) > 15.0
+    assert max(v for t, v in approach if t >= 10.0) <= 6.0 * 1.3
     # against the run's truth: same vehicles in every frame; SUMO's FCD position is
     # the front bumper, truth the box centre (twin: front - length/2 along heading)
     truth = pd.read_parquet(events_run / "truth.parquet")
@@ -124,12 +129,12 @@ def test_sumo_replays_the_saved_config_with_the_same_vehicles(events_run, tmp_pa
 def test_a_new_run_replaces_the_old_sumo_folder(events_run, tmp_path):
     out = tmp_path / "o"
     shutil.copytree(events_run, out)
-    (out / SUMO_DIR / "stale.txt").write_text("from the old run")
+    old_routes = (out / SUMO_DIR / "routes.rou.xml").read_text()
     small = dict(EVENTS, duration_s=3.0, traffic={"flow": [{"vclass": "car", "per_hour": 900.0}]})
     scn = tmp_path / "s.toml"
     scn.write_text(tomli_w.dumps(small))
     assert cli.main(["run", str(scn), "--out", str(out), "--quiet", "--force"]) == 0
-    assert not (out / SUMO_DIR / "stale.txt").exists()
+    assert (out / SUMO_DIR / "routes.rou.xml").read_text() != old_routes
     assert ET.parse(out / SUMO_DIR / "events.add.xml").getroot().findall("*") == []
     assert ET.parse(out / SUMO_DIR / "run.sumocfg").getroot().find(
         "time/end").get("value") == "4.0"
@@ -221,7 +226,7 @@ def test_gui_errors_are_one_line_before_any_work(tmp_path, monkeypatch, capsys):
     assert not out.exists()                          # refused before the run
     with pytest.raises(SystemExit):
         cli.main(["gui", str(tmp_path)])
-    assert "has no sumo/run.sumocfg" in capsys.readouterr().err
+    assert "is not a complete run directory (no summary.json)" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("args, words", [
@@ -249,3 +254,64 @@ def test_sumo_gui_saves_a_snapshot_under_xvfb(events_run, tmp_path):
     img = np.asarray(Image.open(shot).convert("RGB"))
     assert img.shape[1] >= 1000 and img.std() > 5       # a drawn view, not a blank one
     assert math.isfinite(float(img.mean()))
+
+
+def test_the_run_directory_lists_agree():
+    from twin.rundir import SUMO_DIR_FILES
+
+    assert set(SUMO_DIR_FILES) == {*SUMO_FILES, RADAR_FILE, VIEW_FILE}
+
+
+def test_a_sumo_folder_that_is_not_a_runs_is_never_deleted(tmp_path, capsys):
+    """A user's own sumo/ folder in --out: run refuses the folder (even with --force),
+    detect lands beside it and leaves it as it was."""
+    out = tmp_path / "proj"
+    (out / SUMO_DIR).mkdir(parents=True)
+    mine = out / SUMO_DIR / "my_real_tunnel.net.xml"
+    mine.write_text("<net/>")
+    scn = tmp_path / "s.toml"
+    scn.write_text(tomli_w.dumps(dict(EVENTS, duration_s=3.0)))
+    for force in ([], ["--force"]):
+        with pytest.raises(SystemExit) as exc:
+            cli.main(["run", str(scn), "--out", str(out), "--quiet", *force])
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and "holds files that are not a run's (sumo)" in err
+    assert mine.read_text() == "<net/>"
+    # detect's landing never touches a sumo/ folder
+    pts = pd.DataFrame({"frame": [0, 1], "x": [100.0, 101.0], "y": [-1.8, -1.8],
+                        "v_d": [-15.0, -15.0]})
+    pts.to_parquet(tmp_path / "log.parquet")
+    (tmp_path / "radar.toml").write_text("x = 0.0\ny = 0.0\nz = 5.0\nyaw = 0.0\n")
+    assert cli.main(["detect", str(tmp_path / "log.parquet"), "--tunnel", "straight",
+                     "--radar", str(tmp_path / "radar.toml"), "--method", "raw", "--out",
+                     str(out), "--quiet", "--no-plot"]) == 0
+    assert mine.read_text() == "<net/>" and (out / "detections.parquet").exists()
+
+
+def test_closures_of_every_lane_at_once_are_refused(tmp_path, capsys):
+    ev = [{"kind": "lane_closure", "edge": "tunnel", "lane": 0, "begin_s": 2.0, "end_s": 10.0},
+          {"kind": "lane_closure", "edge": "tunnel", "lane": 1, "begin_s": 5.0, "end_s": 8.0}]
+    scn = tmp_path / "s.toml"
+    flow = [{"vclass": "car", "per_hour": 900.0}]
+    scn.write_text(tomli_w.dumps(dict(EVENTS, traffic={"flow": flow, "event": ev})))
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["run", str(scn), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1
+    assert "traffic.event[0], traffic.event[1] (LaneClosure) close every lane of 'tunnel' " \
+           "at t = 5 s" in err
+    # apart in time they are fine
+    ev[1] |= {"begin_s": 10.0, "end_s": 12.0}
+    from twin.scenario import from_dict
+
+    from_dict(dict(EVENTS, traffic={"flow": flow, "event": ev}))
+
+
+def test_gui_checks_the_snapshot_and_the_time_first(events_run, tmp_path, capsys):
+    for args, words in ((["--snapshot", str(tmp_path / "no" / "x.png")], "folder does not exist"),
+                        (["--snapshot", str(tmp_path / "x.png"), "--at", "25"],
+                         "--at 25 s is after the run's end (24 s)")):
+        with pytest.raises(SystemExit) as exc:
+            cli.main(["gui", str(events_run), *args])
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and words in err and err.count("\n") == 1

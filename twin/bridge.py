@@ -37,3 +37,10 @@ def detector_params(spec: TunnelSpec, pose: RadarPose, algorithm: Algorithm | No
     radar = replace(radar, **{k: getattr(radar, k) + cal[k] for k in ("x", "y", "z", "yaw")
                               if k in cal})
     return DetectorParams(tunnel, radar, algorithm or Algorithm(), plus or Plus())
+
+
+def scenario_params(scn) -> DetectorParams:
+    """The DetectorParams a twin Scenario's run gives its methods and plugins: the true
+    tunnel and the pose the radar publishes, with the detector's calibration error."""
+    return detector_params(scn.tunnel, scn.published_pose, scn.algorithm, scn.calibration,
+                           scn.plus)

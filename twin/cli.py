@@ -246,7 +246,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
     if not args.no_plot:
         from twin.plots import bird_eye, log_scene
 
-        path = bird_eye(args.out, log_scene(args.out), next(iter(summary["methods"])))
+        path = bird_eye(args.out, log_scene(args.out), None)   # plot's default method
         if not args.quiet:
             print(f"written: {path}", file=sys.stderr)
     return 0
@@ -278,11 +278,16 @@ def _load_scenario(path: str, args: argparse.Namespace | None = None):
         raise SystemExit(f"tunnel-twin: {exc}") from None
 
 
+def _method_list(text: str | None) -> list[str] | None:
+    """A --methods value, ``raw,mmtunnel``, as its names (None when not given); an
+    empty name (``raw,``, ``,``) is left in, for the validation to refuse in one line."""
+    return None if text is None else [m.strip() for m in text.split(",")]
+
+
 def _overrides(args: argparse.Namespace) -> dict:
     """The --duration / --seed / --methods a command was given (None where not)."""
-    methods = getattr(args, "methods", None)
     return {"duration_s": getattr(args, "duration", None), "seed": getattr(args, "seed", None),
-            "methods": None if methods is None else [m.strip() for m in methods.split(",")]}
+            "methods": _method_list(getattr(args, "methods", None))}
 
 
 def _run_checked(cmd: str, scn, out: Path, quiet: bool) -> dict:
@@ -378,8 +383,13 @@ def cmd_gui(args: argparse.Namespace) -> int:
         if args.snapshot is not None and Path(args.snapshot).suffix.lower() not in SHOT_TYPES:
             raise GuiError(f"--snapshot {args.snapshot}: allowed file types "
                            f"{', '.join(SHOT_TYPES)} (sumo-gui's screenshot formats)")
-        if args.snapshot is not None:
-            _check_folder("gui", Path(args.snapshot).parent)
+        if args.snapshot is not None and not Path(args.snapshot).resolve().parent.is_dir():
+            raise GuiError(f"--snapshot {args.snapshot}: its folder does not exist")
+        if args.at is not None:
+            duration = json.loads((Path(args.run_dir) / "summary.json").read_text())[
+                "duration_s"]
+            if args.at > duration:
+                raise GuiError(f"--at {args.at:g} s is after the run's end ({duration:g} s)")
         return open_gui(Path(args.run_dir), snapshot=args.snapshot, at_s=args.at)
     except GuiError as exc:
         raise _gui_error("gui", exc) from None
@@ -471,10 +481,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_replay(args: argparse.Namespace) -> int:
     from twin.replay import ReplayError, record
 
-    methods = None if args.methods is None else [m.strip() for m in args.methods.split(",")
-                                                 if m.strip()]
     try:
-        path = record(args.run_dir, args.out, methods=methods, max_s=args.max_s)
+        path = record(args.run_dir, args.out, methods=_method_list(args.methods),
+                      max_s=args.max_s)
     except ReplayError as exc:          # bad input; anything else is a crash (exit 3)
         raise SystemExit(f"tunnel-twin replay: {exc}") from None
     print(f"written: {path}")
@@ -674,8 +683,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "are run as empty frames, so tracks coast to their end (a run's "
                          "summary.json has it as 'frames')")
     dt.add_argument("--no-plot", action="store_true",
-                    help="do not write OUT/bird_eye.png (the busiest frame of the first "
-                         "--method: points, ghost labels, corrected points, tracks)")
+                    help="do not write OUT/bird_eye.png (the busiest frame: points, ghost "
+                         "labels, corrected points and tracks of mmtunnel if it ran, else of "
+                         "the first method, as plot draws it)")
     dt.add_argument("--quiet", action="store_true", help="no summary on stdout")
     dt.set_defaults(func=cmd_detect)
     return p

@@ -36,7 +36,7 @@ from matplotlib.patches import Patch
 
 from sumo_networks import geometry
 
-from .rundir import SUMMARY, Region, Road
+from .rundir import STAGING_PREFIX, SUMMARY, Region, Road, frame_times
 
 #: a stable colour per method: the paper's, mmtunnel_plus and the oracles (twin.oracle);
 #: any other name (a plugin) gets one of FALLBACK_COLORS by a hash of its name
@@ -93,7 +93,7 @@ def mark_empty_bars(ax: Axes, xs, heights) -> None:
 def save(fig: Figure, path: Path, dpi: int = 90) -> Path:
     """``fig`` saved to ``path`` through a temporary file beside it (renamed into place)."""
     path = Path(path)
-    tmp = path.with_name(f".writing-{path.name}")
+    tmp = path.with_name(f"{STAGING_PREFIX}{path.name}")
     try:
         fig.savefig(tmp, dpi=dpi)
         os.replace(tmp, path)
@@ -168,17 +168,8 @@ class Scene:
     truth: pd.DataFrame | None = None
 
     def times(self) -> np.ndarray:
-        """t (s) of frames 0 .. frames - 1, from the tables' (frame, t) pairs
-        (interpolated where no table has a row; 10 Hz when none has any)."""
-        pairs = [df[["frame", "t"]] for df in (self.truth, self.points, self.detections)
-                 if df is not None and len(df) and "t" in df]
-        frames = np.arange(self.frames, dtype=float)
-        if not pairs:
-            return frames / 10.0
-        ft = pd.concat(pairs).drop_duplicates("frame").sort_values("frame")
-        if len(ft) == 1:
-            return ft["t"].iloc[0] + (frames - ft["frame"].iloc[0]) / 10.0
-        return _extrap(frames, ft["frame"].to_numpy(float), ft["t"].to_numpy(float))
+        """t (s) of frames 0 .. frames - 1 (twin.rundir.frame_times of the tables)."""
+        return frame_times(self.frames, self.truth, self.points, self.detections)
 
     def method(self, method: str | None) -> str:
         """``method``, checked against the scene's (ValueError, one line, naming them);
@@ -192,15 +183,6 @@ class Scene:
                              f"{'run' if self.kind == 'run' else 'detect output'}; "
                              f"its methods: {', '.join(self.methods)}")
         return method
-
-
-def _extrap(x, xp, fp) -> np.ndarray:
-    """np.interp, extrapolated linearly beyond both ends."""
-    out = np.interp(x, xp, fp)
-    lo, hi = x < xp[0], x > xp[-1]
-    out[lo] = fp[0] + (x[lo] - xp[0]) * (fp[1] - fp[0]) / (xp[1] - xp[0])
-    out[hi] = fp[-1] + (x[hi] - xp[-1]) * (fp[-1] - fp[-2]) / (xp[-1] - xp[-2])
-    return out
 
 
 def _run_sensing(summary: dict, truth: pd.DataFrame | None) -> tuple[float, float]:
@@ -219,12 +201,10 @@ def _run_sensing(summary: dict, truth: pd.DataFrame | None) -> tuple[float, floa
 
 def run_scene(run_dir: str | Path) -> Scene:
     """The Scene of a run directory (twin.rundir.load_run)."""
-    from sumo_networks import TunnelSpec
-
-    from .rundir import load_run
+    from .rundir import load_run, spec_of_summary
 
     summary, truth, points, corrections, detections = load_run(run_dir)
-    spec = TunnelSpec.from_dict({k: v for k, v in summary["tunnel"].items() if k != "x_end"})
+    spec = spec_of_summary(summary)
     pose, rs = summary["radar_pose"], summary.get("radar_spec", {})
     half = spec.lanes * spec.lane_width_m / 2
     view = View(Road.of_spec(spec), (-half, half), spec.floor_half_width_m,
@@ -323,15 +303,10 @@ def _draw_static(ax: Axes, view: View) -> list:
                 ax.plot(x, y, color="k", lw=1.6)
         handles.append(Line2D([], [], color="k", lw=0.6, ls=":",
                               label="tunnel wall, portals (solid)"))
-    reg = view.region
     near, far = view.sensing_m
-    a, b = sorted((reg.s_radar + reg.direction * near, reg.s_radar + reg.direction * far))
-    a, b = max(a, 0.0), min(b, road.length_m)
-    if a < b:
-        sr = np.linspace(a, b, 200)
-        r = np.stack(geometry.road_to_tunnel(road, sr, np.full_like(sr, view.lane_edges[0])), 1)
-        left = np.stack(geometry.road_to_tunnel(road, sr, np.full_like(sr, view.lane_edges[1])), 1)
-        ax.fill(*np.r_[r, left[::-1]].T, color="#fff2cc", zorder=0, lw=0)
+    outline = view.region.footprint(*view.lane_edges)
+    if len(outline):
+        ax.fill(*outline.T, color="#fff2cc", zorder=0, lw=0)
         handles.append(Patch(color="#fff2cc", label=f"sensing region {near:g}-{far:g} m"))
     x, y, yaw = view.radar
     reach = view.max_range_m or far + 50.0
@@ -626,7 +601,7 @@ def replay(out_dir: str | Path, scene: Scene | None = None, method: str | None =
     t = scene.times()
     period = every * (t[1] - t[0]) if len(t) > 1 and t[1] > t[0] else every / 10.0
     out = Path(out_dir) / "replay.gif"
-    tmp = out.with_name(".writing-replay.gif")
+    tmp = out.with_name(f"{STAGING_PREFIX}replay.gif")
     try:
         images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
                        duration=max(int(round(1000 * period)), 20), loop=0)

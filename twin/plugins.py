@@ -59,17 +59,31 @@ def _what(obj) -> str:
     return type(obj).__name__ if obj is not None else "None"
 
 
+def _rows(tracks) -> int | None:
+    """How many rows a tracks return has (None when it is not a table of any kind)."""
+    if isinstance(tracks, pd.DataFrame):
+        return len(tracks)
+    if isinstance(tracks, np.ndarray):
+        return len(tracks) if tracks.ndim else None
+    if isinstance(tracks, (list, tuple)):
+        return len(tracks)
+    if isinstance(tracks, dict):
+        return min((np.size(v) for v in tracks.values()), default=0)
+    return None
+
+
 def _track_columns(tracks, name: str) -> dict[str, np.ndarray]:
     """The track fields of a plugin's tracks (structured array, DataFrame, dict of
-    arrays); ValueError naming the plugin and what is allowed otherwise."""
+    arrays; anything of no rows - ``[]``, an empty DataFrame - is no tracks);
+    ValueError naming the plugin and what is allowed otherwise."""
+    if _rows(tracks) == 0:
+        return {f: np.zeros(0) for f in TRACK_FIELDS}
     if isinstance(tracks, pd.DataFrame):
         names, get = list(tracks.columns), (lambda f: tracks[f].to_numpy())
     elif isinstance(tracks, np.ndarray) and tracks.dtype.names:
         names, get = list(tracks.dtype.names), (lambda f: tracks[f])
     elif isinstance(tracks, dict):
         names, get = list(tracks), (lambda f: tracks[f])
-    elif isinstance(tracks, np.ndarray) and tracks.size == 0:
-        return {f: np.zeros(0) for f in TRACK_FIELDS}
     else:
         raise ValueError(f"plugin {name}: process() returned tracks as {_what(tracks)}; "
                          f"allowed: a numpy structured array, a pandas DataFrame or a dict "
@@ -83,18 +97,32 @@ def _track_columns(tracks, name: str) -> dict[str, np.ndarray]:
     for f in (*TRACK_FIELDS, *OPTIONAL_FIELDS):
         if f not in names:
             continue
+        v = np.asarray(get(f))
+        if v.ndim != 1:
+            raise ValueError(f"plugin {name}: tracks field {f!r} has shape {v.shape}; need "
+                             f"one value per track")
+        if v.dtype.kind in "iu" and f == "track_id":
+            cols[f] = v.astype(np.int64)       # exact: a float64 would round ids > 2^53
+            continue
         try:
-            cols[f] = np.asarray(get(f), dtype=float).reshape(-1)
+            cols[f] = v.astype(float)
         except (TypeError, ValueError):
             raise ValueError(f"plugin {name}: tracks field {f!r} is not numeric") from None
+        if v.dtype.kind == "b":
+            raise ValueError(f"plugin {name}: tracks field {f!r} is bool, not a number")
     n = {len(v) for v in cols.values()}
     if len(n) > 1:
         raise ValueError(f"plugin {name}: tracks fields have different lengths "
                          f"({', '.join(f'{k} {len(v)}' for k, v in cols.items())})")
     ids = cols["track_id"]
-    if len(ids) and not (np.isfinite(ids).all() and (ids == np.round(ids)).all()):
-        raise ValueError(f"plugin {name}: track_id must hold integers, got "
-                         f"{ids[~(np.isfinite(ids) & (ids == np.round(ids)))][0]!r}")
+    if ids.dtype.kind == "f":
+        bad = ~(np.isfinite(ids) & (ids == np.round(ids)) & (np.abs(ids) < 2.0**53))
+        if bad.any():
+            raise ValueError(f"plugin {name}: track_id must hold integers, got {ids[bad][0]!r}")
+    for f in ("x", "y"):
+        if not np.isfinite(cols[f]).all():
+            raise ValueError(f"plugin {name}: tracks field {f!r} holds a non-finite value "
+                             f"(NaN or inf); a confirmed track has a position")
     return cols
 
 
@@ -104,7 +132,7 @@ def frame_result(res, n: int, name: str) -> detector.FrameResult:
     cols = _track_columns(tracks, name)
     tr = np.zeros(len(cols["track_id"]), detector.TRACK_DTYPE)
     for f, v in cols.items():
-        tr[f] = v
+        tr[f] = v.astype(np.int64) if f == "track_id" else v
     is_ghost = getattr(res, "is_ghost", None)
     is_ghost = np.zeros(n, bool) if is_ghost is None else np.asarray(is_ghost, bool).reshape(-1)
     corrected = getattr(res, "corrected", None)
@@ -182,13 +210,33 @@ def probe_frame(params) -> np.ndarray:
                             np.full(3, -15.0)])
 
 
+def check_plugins(scn, params=None) -> None:
+    """:func:`check_plugin` for every plugin of a Scenario, with the DetectorParams its
+    run gives them (built here when not given)."""
+    if not scn.plugins:
+        return
+    if params is None:
+        from .bridge import scenario_params
+
+        params = scenario_params(scn)
+    for spec in scn.plugins:
+        check_plugin(spec, params)
+
+
 def check_plugin(spec: str, params) -> None:
     """Call a fresh instance of the plugin on an empty frame at t = 0 and on
     :func:`probe_frame` at t = 0.1 s; PluginCheckError (one line, naming the plugin)
     when it raises or returns what the run could not read. The run's own instance
     never sees these frames."""
-    probe = PluginAdapter(spec, params)
-    name = probe.name
+    name = plugin_name(spec)
+    try:
+        probe = PluginAdapter(spec, params)
+    except Exception as exc:  # its constructor failed: bad input too (its sys.exit: a
+        if isinstance(exc, PluginError):         # PluginError, as in the run)
+            raise
+        msg = " ".join(str(exc).split())
+        raise PluginCheckError(f"plugin {name}: constructing it raised {type(exc).__name__}: "
+                               f"{msg} (before the run)") from None
     for t, pts in ((0.0, np.zeros((0, 3))), (0.1, probe_frame(params))):
         where = f"on a test frame of {len(pts)} points at t = {t:g} s, before the run"
         try:

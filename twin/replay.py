@@ -126,30 +126,14 @@ def check_methods(methods, allowed: list[str]) -> list[str]:
     return list(dict.fromkeys(methods))
 
 
-def frame_times(n_frames: int, rate_hz: float, *tables: pd.DataFrame) -> np.ndarray:
-    """The simulation time of frames 0..n_frames-1, s: the tables' own ``t`` where a
-    frame has rows, (frame + 1) / rate_hz (the loop's clock) where none has."""
-    t = (np.arange(n_frames) + 1.0) / rate_hz
-    for df in tables:
-        if len(df) and "t" in df:
-            first = df.drop_duplicates("frame")
-            first = first[first["frame"] < n_frames]
-            t[first["frame"].to_numpy(np.int64)] = first["t"].to_numpy(float)
-    return t
-
-
-def _spec(summary: dict):
-    from sumo_networks import TunnelSpec
-
-    return TunnelSpec.from_dict({k: v for k, v in summary["tunnel"].items() if k != "x_end"})
-
-
 def _log_static(rr, rec, summary: dict) -> None:
     """The tunnel, the lanes, the radar and its field of view, the legends."""
     from radar_model.surface import build_facets
     from sumo_networks import geometry
 
-    spec = _spec(summary)
+    from .rundir import spec_of_summary
+
+    spec = spec_of_summary(summary)
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     fac = build_facets(spec, road=True)
     mesh = fac.to_trimesh()
@@ -266,7 +250,7 @@ def record(run_dir: str | Path, out_path: str | Path | None = None, methods=None
     seconds; the corrected points and tracks of ``methods`` (default: all of the
     run's). Checks everything first (ReplayError, one line); the file appears only
     when complete (written beside it, then renamed). Returns its path."""
-    from .rundir import load_run
+    from .rundir import STAGING_PREFIX, frame_times, load_run
 
     if max_s is not None and not (max_s > 0 and math.isfinite(max_s)):
         raise ReplayError(f"--max-s must be a number of seconds > 0, got {max_s}")
@@ -279,7 +263,7 @@ def record(run_dir: str | Path, out_path: str | Path | None = None, methods=None
     chosen = check_methods(methods, run_methods(summary, corrections, detections))
     rate = float(summary.get("radar_spec", {}).get("frame_rate_hz", 10.0))
     n_frames = int(summary["frames"])
-    times = frame_times(n_frames, rate, truth, points, detections)
+    times = frame_times(n_frames, truth, points, detections, rate_hz=rate)
     if max_s is not None:
         n_frames = int(np.searchsorted(times, max_s + 1e-9, side="right"))
         if n_frames == 0:
@@ -294,7 +278,7 @@ def record(run_dir: str | Path, out_path: str | Path | None = None, methods=None
     # written beside the target, renamed over it when complete: never a partial file
     # at ``out``, an earlier one kept if this one fails
     rec_id = str(uuid.uuid4())
-    tmp = out.with_name(f".{out.name}.{rec_id}.tmp")
+    tmp = out.with_name(f"{STAGING_PREFIX}{out.name}.{rec_id}.tmp")   # check_out skips it
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=rec_id)
     try:
         rec.save(tmp, default_blueprint=_blueprint(summary["radar_pose"]))

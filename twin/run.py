@@ -22,9 +22,9 @@ from radar_model import Radar
 from sumo_networks import build_network
 from sumo_networks.simulation import Simulation
 
-from .bridge import detector_params
+from .bridge import scenario_params
 from .oracle import ORACLES, Oracle
-from .plugins import PluginAdapter, PluginError, check_plugin
+from .plugins import PluginAdapter, PluginError, check_plugins
 from .progress import Progress
 from .rundir import (RUN_FORMAT_VERSION, SUMO_DIR, TABLES, BlockWriter, FrameRecord, Region,
                      block_tables, land, load_run, staging)
@@ -66,10 +66,8 @@ def simulate(scn: Scenario, quiet: bool = True, on_chunk=None, chunk_frames: int
     Returns (truth, points, corrections, detections,
     busy, stage, sumo_stats), the tables None when streamed."""
     # the detector believes the pose the radar publishes through (plus its own errors)
-    params = detector_params(scn.tunnel, scn.published_pose, scn.algorithm, scn.calibration,
-                             scn.plus)
-    for p in scn.plugins:        # a bad return fails here, before SUMO or the radar starts
-        check_plugin(p, params)
+    params = scenario_params(scn)
+    check_plugins(scn, params)   # a bad return fails here, before SUMO or the radar starts
     net = build_network(scn.tunnel)
     radar = Radar(scn.tunnel, scn.radar_spec, scn.radar_pose, seed=scn.radar_seed,
                   published_pose=scn.published_pose)

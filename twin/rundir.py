@@ -59,6 +59,18 @@ RUN_EXTRAS = ("methods.txt", "methods.png", "bird_eye.png", "f1_range.png", "f1_
 #: traffic (``sumo -c sumo/run.sumocfg``) and SUMO's FCD output of the run
 #: (sumo_networks.simulation.SUMO_FILES)
 SUMO_DIR = "sumo"
+#: what a run's sumo/ folder may hold: sumo_networks.simulation.SUMO_FILES and
+#: twin.sumo_gui's two files (a test keeps the three lists in step). A sumo/ folder
+#: holding anything else is not a run's: never replaced, never deleted.
+SUMO_DIR_FILES = ("network.net.xml", "routes.rou.xml", "events.add.xml", "run.sumocfg",
+                  "fcd.xml.gz", "radar.add.xml", "view.xml")
+
+
+def is_run_sumo_dir(path: Path) -> bool:
+    """Whether ``path`` is a run's sumo/ folder: a folder of SUMO_DIR_FILES only."""
+    path = Path(path)
+    return path.is_dir() and not path.is_symlink() and all(
+        p.name in SUMO_DIR_FILES and p.is_file() for p in path.iterdir())
 
 #: prefix of the staging folders (:func:`staging`); a hard kill may leave one behind
 STAGING_PREFIX = ".writing-"
@@ -198,6 +210,21 @@ class Region:
     def at(self, s) -> tuple[np.ndarray, np.ndarray]:
         """(ds, in_region) of stations s (m), by :func:`in_region`."""
         return in_region(s, self.s_radar, self.direction, self.sensing_m, self.road.length_m)
+
+    def footprint(self, n_right: float, n_left: float, num: int = 200) -> np.ndarray:
+        """The region's outline in the tunnel frame, (k, 2) x, y, closed: its stations
+        (near..far from the radar in its look direction, inside the tunnel, as
+        :func:`in_region` has them) between the lateral offsets ``n_right`` and
+        ``n_left`` (m, left positive). (0, 2) when no station of it is in the tunnel."""
+        near, far = self.sensing_m
+        a, b = sorted((self.s_radar + self.direction * near, self.s_radar + self.direction * far))
+        a, b = max(a, 0.0), min(b, self.road.length_m)
+        if not a < b:
+            return np.zeros((0, 2))
+        s = np.linspace(a, b, num)
+        right = np.column_stack(geometry.road_to_tunnel(self.road, s, np.full_like(s, n_right)))
+        left = np.column_stack(geometry.road_to_tunnel(self.road, s, np.full_like(s, n_left)))
+        return np.vstack([right, left[::-1], right[:1]])
 
 
 # -- records and the table builders ---------------------------------------------------
@@ -407,8 +434,9 @@ def check_out(out: str | Path, force: bool = False) -> bool:
     entries = [e.name for e in out.iterdir() if not e.name.startswith(STAGING_PREFIX)]
     if not entries:
         return False
-    ours = {SUMMARY, *RUN_EXTRAS, SUMO_DIR, *(f"{n}.parquet" for n in TABLES)}
-    other = sorted(n for n in entries if n not in ours)
+    ours = {SUMMARY, *RUN_EXTRAS, *(f"{n}.parquet" for n in TABLES)}
+    other = sorted(n for n in entries if n not in ours
+                   and not (n == SUMO_DIR and is_run_sumo_dir(out / n)))
     if other:
         shown = ", ".join(other[:3]) + (", ..." if len(other) > 3 else "")
         raise OutDirError(f"--out {out} holds files that are not a run's ({shown}); write a run "
@@ -431,23 +459,58 @@ def check_target(out: Path, names: Sequence[str]) -> None:
 
 def land(tmp: Path, out: Path, names: Sequence[str], summary: dict,
          folders: Sequence[str] = ()) -> None:
-    """Move the finished tables ``names`` (and the ``folders``, e.g. :data:`SUMO_DIR`)
+    """Move the finished tables ``names`` (and the ``folders``: a run's :data:`SUMO_DIR`)
     from ``tmp`` into ``out``, summary.json last: the old summary.json goes first
-    (with the old run's RUN_EXTRAS and its SUMO folder, which would otherwise stand
-    beside the new run), then the tables and folders are renamed in one by one, then
-    the new summary. A folder with a summary.json is complete and holds one run."""
+    (with the old run's RUN_EXTRAS and its folders of those names, which would
+    otherwise stand beside the new run; a folder of that name holding anything but a
+    run's files is refused, before anything moves), then the tables and folders are
+    renamed in one by one, then the new summary. A folder with a summary.json is
+    complete and holds one run."""
     tmp, out = Path(tmp), Path(out)
     check_target(out, names)
+    for folder in folders:        # only a run's own folder is ever replaced (deleted)
+        if (out / folder).exists() and not is_run_sumo_dir(out / folder):
+            raise ValueError(f"{out / folder} is not a run's {folder}/ folder (it holds other "
+                             f"files); write the run to another folder")
     (tmp / SUMMARY).write_text(json.dumps(summary, indent=2, allow_nan=False))
     for stale in (SUMMARY, *RUN_EXTRAS):
         (out / stale).unlink(missing_ok=True)
-    if (out / SUMO_DIR).is_dir():
-        shutil.rmtree(out / SUMO_DIR)
+    for folder in folders:
+        if (out / folder).is_dir():
+            shutil.rmtree(out / folder)
     for name in names:
         os.replace(tmp / f"{name}.parquet", out / f"{name}.parquet")
     for folder in folders:
         os.replace(tmp / folder, out / folder)
     os.replace(tmp / SUMMARY, out / SUMMARY)
+
+
+def frame_times(n_frames: int, *tables: pd.DataFrame | None, rate_hz: float = 10.0
+                ) -> np.ndarray:
+    """t (s) of frames 0 .. n_frames - 1 from the tables' (frame, t) pairs: a frame's own
+    t where a table has a row of it, linearly interpolated between and extrapolated
+    beyond them (at ``rate_hz`` from a single pair); with no rows at all, the loop's
+    clock, (frame + 1) / rate_hz (frame k is the state after k + 1 steps)."""
+    frames = np.arange(n_frames, dtype=float)
+    pairs = [df[["frame", "t"]] for df in tables if df is not None and len(df) and "t" in df]
+    if not pairs:
+        return (frames + 1.0) / rate_hz
+    ft = pd.concat(pairs).drop_duplicates("frame").sort_values("frame")
+    xp, fp = ft["frame"].to_numpy(float), ft["t"].to_numpy(float)
+    if len(ft) == 1:
+        return fp[0] + (frames - xp[0]) / rate_hz
+    out = np.interp(frames, xp, fp)
+    lo, hi = frames < xp[0], frames > xp[-1]
+    out[lo] = fp[0] + (frames[lo] - xp[0]) * (fp[1] - fp[0]) / (xp[1] - xp[0])
+    out[hi] = fp[-1] + (frames[hi] - xp[-1]) * (fp[-1] - fp[-2]) / (xp[-1] - xp[-2])
+    return out
+
+
+def spec_of_summary(summary: dict):
+    """The true tunnel (sumo_networks TunnelSpec) of a run's summary.json."""
+    from sumo_networks import TunnelSpec
+
+    return TunnelSpec.from_dict({k: v for k, v in summary["tunnel"].items() if k != "x_end"})
 
 
 def load_run(run_dir: str | Path):

@@ -94,7 +94,8 @@ MAX_FRAMES = 144_000
 MAX_SCRIPTED_VEHICLES = 100_000
 #: Most flows: 100 (one Poisson draw and thinning each, per class and profile).
 MAX_FLOWS = 100
-#: Most events: 1000 (each is applied through libsumo while the run goes).
+#: Most events: 1000 (each is a SUMO additional - a variable speed sign step, a
+#: rerouter interval - or an incident vehicle; sumo_networks.demand.event_changes).
 MAX_EVENTS = 1000
 #: Most wall facets of the radar's surface model: 100000 (~45x the curved preset's
 #: 2184); a long, curved tunnel needs many short segments (radar_model.surface).

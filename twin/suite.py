@@ -11,6 +11,7 @@ from pathlib import Path
 
 from sumo_networks.paths import PathEscapeError, confined, safe_slug
 
+from .plugins import PluginCheckError, check_plugins
 from .progress import eta
 from .run import run
 from .scenario import ScenarioError, load
@@ -109,6 +110,11 @@ def run_suite(folder: str | Path, junit: str | Path | None = None, out_dir=None,
     scenarios = [_load(p, overrides) for p in files]    # bad input fails before any run
     check_unique_names(files, scenarios)           # JUnit case names and run folders
     dirs = run_dirs(out_dir, files, scenarios)     # slugs of distinct names can collide too
+    for path, scn in zip(files, scenarios):        # every plugin on its test frames, too
+        try:
+            check_plugins(scn)
+        except PluginCheckError as exc:
+            raise ScenarioError(f"{path}: {exc}") from None
     n = len(files)
     records: list[dict | None] = [None] * n
     t0 = time.perf_counter()
@@ -135,6 +141,9 @@ def run_suite(folder: str | Path, junit: str | Path | None = None, out_dir=None,
         write_junit(junit, records)
     return records
 
+
+#: how long a suite worker may take to exit after sending its record, s
+CHILD_EXIT_S = 30.0
 
 #: suite --workers upper bound (each is a process with a libsumo simulation, ~270 MB)
 MAX_WORKERS = 64
@@ -204,7 +213,10 @@ def _in_processes(cases, names: list[str], workers: int):
                     rec = recv.recv()
                 except (EOFError, OSError):
                     pass
-                proc.join()
+                proc.join(timeout=CHILD_EXIT_S)     # it has sent its record: it ends now,
+                if proc.is_alive():                 # or (a plugin's thread?) is ended
+                    proc.kill()
+                    proc.join()
                 recv.close()
                 del running[i]
                 if rec is None:

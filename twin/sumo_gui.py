@@ -19,11 +19,11 @@ import os
 import subprocess
 import sys
 import tempfile
+from xml.sax.saxutils import quoteattr
 from pathlib import Path
 
 import numpy as np
 
-from sumo_networks import geometry
 from sumo_networks.network import sumo_binary, sumo_home
 from sumo_networks.simulation import CONFIG_FILE, EVENTS_FILE, NET_FILE
 
@@ -43,18 +43,12 @@ def _shape(xy: np.ndarray) -> str:
     return " ".join(f"{x:.2f},{y:.2f}" for x, y in xy)
 
 
-def region_polygon(scn, num: int = 60) -> np.ndarray:
-    """The sensing region's footprint, (k, 2) tunnel-frame x, y, m: stations from
-    ``near`` to ``far`` metres from the radar along its look direction (clipped to the
-    tunnel, as the in-region rule is), across the tunnel floor's width."""
-    region = Region.of_scenario(scn)
-    near, far = region.sensing_m
-    s = region.s_radar + region.direction * np.linspace(near, far, num)
-    s = np.clip(s, 0.0, scn.tunnel.length_m)
+def region_polygon(scn) -> np.ndarray:
+    """The sensing region's footprint, (k, 2) tunnel-frame x, y, m: its stations (clipped
+    to the tunnel, as the in-region rule has them) across the tunnel floor's width
+    (twin.rundir.Region.footprint)."""
     half = scn.tunnel.floor_half_width_m
-    right = np.column_stack(geometry.road_to_tunnel(scn.tunnel, s, np.full_like(s, -half)))
-    left = np.column_stack(geometry.road_to_tunnel(scn.tunnel, s, np.full_like(s, half)))
-    return np.vstack([right, left[::-1], right[:1]])
+    return Region.of_scenario(scn).footprint(-half, half, num=60)
 
 
 def radar_additional_xml(scn) -> str:
@@ -102,6 +96,8 @@ def write_gui_files(scn, folder: Path) -> None:
 def sumo_folder(run_dir: Path) -> Path:
     """The ``sumo/`` folder of a run directory; GuiError (one line) when it has none."""
     folder = Path(run_dir) / SUMO_DIR
+    if not (Path(run_dir) / "summary.json").exists():
+        raise GuiError(f"{run_dir} is not a complete run directory (no summary.json)")
     if not (folder / CONFIG_FILE).exists():
         raise GuiError(f"{run_dir} has no {SUMO_DIR}/{CONFIG_FILE} (not a run directory of "
                        f"tunnel-twin run, or written before SUMO's files were kept)")
@@ -143,7 +139,8 @@ def open_gui(run_dir: Path, snapshot: Path | None = None, at_s: float | None = N
         return subprocess.run(gui_command(run_dir), env=env, check=False).returncode
     with tempfile.TemporaryDirectory() as tmp:   # the run's view, plus the snapshot
         settings = Path(tmp) / VIEW_FILE
-        shot = f'    <snapshot file="{Path(snapshot).resolve()}" time="{at_s or 0.0:g}"/>\n'
+        shot = (f'    <snapshot file={quoteattr(str(Path(snapshot).resolve()))} '
+                f'time="{at_s or 0.0:g}"/>\n')
         settings.write_text((folder / VIEW_FILE).read_text()
                             .replace("</viewsettings>", shot + "</viewsettings>"))
         res = subprocess.run(gui_command(run_dir, settings, quit_at_end=True), env=env,
