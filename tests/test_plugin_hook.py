@@ -237,30 +237,26 @@ def test_empty_returns_and_huge_ids(tmp_path):
         assert m["EmptyFrameNoColumns"][k] == m["HugeIds"][k] == m["GhostRemovalPlugin"][k]
 
 
-def test_suite_and_sweep_check_plugins_before_the_first_run(tmp_path, capsys):
+def test_in_a_suite_a_plugin_failing_its_check_is_that_cases_error(tmp_path, capsys):
+    """A suite runs plugin code only inside its runs: a plugin failing the check is a
+    failed case (exit 1), the other cases run."""
     folder = tmp_path / "suite"
     folder.mkdir()
-    good = tmp_path / "marker"
     (folder / "a-good.toml").write_text(tomli_w.dumps(scenario([]) | {"name": "a-good"}))
     (folder / "b-bad.toml").write_text(tomli_w.dumps(scenario(["plugins:ReturnsText"])
                                                      | {"name": "b-bad"}))
-    junit = tmp_path / "j.xml"
+    assert cli.main(["suite", str(folder)]) == cli.EXIT_CHECKS_FAILED
+    out = capsys.readouterr().out
+    assert "ok     a-good" in out and "FAILED b-bad" in out
+    assert "error: PluginCheckError: plugin ReturnsText: process() returned tracks as str" in out
+
+
+@pytest.mark.parametrize("value", ["raw,", ",", "", " , mmtunnel"])
+def test_an_empty_method_name_is_a_one_line_error(tmp_path, capsys, value):
+    path = tmp_path / "s.toml"
+    path.write_text(tomli_w.dumps(scenario([])))
     with pytest.raises(SystemExit) as exc:
-        cli.main(["suite", str(folder), "--junit", str(junit), "--out", str(good)])
-    err = capsys.readouterr()
-    assert exc.value.code == cli.EXIT_BAD_INPUT
-    assert "b-bad.toml: plugin ReturnsText: process() returned tracks as str" in err.err
-    assert "a-good" not in err.out and not junit.exists() and not good.exists()
-    sweep = tmp_path / "sw.toml"
-    sweep.write_text(f'''name = "bad-plugin"
-base = "{folder / 'a-good.toml'}"
-[[axis]]
-key = "detector.plugins"
-values = [[], ["plugins:ReturnsText"]]
-''')
-    out = tmp_path / "sw"
-    with pytest.raises(SystemExit) as exc:
-        cli.main(["sweep", str(sweep), "--out", str(out), "--quiet"])
+        cli.main(["run", str(path), "--out", str(tmp_path / "o"), "--methods", value])
     err = capsys.readouterr().err
-    assert exc.value.code == cli.EXIT_BAD_INPUT and "plugin ReturnsText: process() returned" in err
-    assert not out.exists()
+    assert exc.value.code == cli.EXIT_BAD_INPUT and "has an empty name" in err
+    assert err.count("\n") == 1 and not (tmp_path / "o").exists()

@@ -283,7 +283,8 @@ def test_cli_replay_default_out_and_how_to_open(run_dir, tmp_path, capsys):
     (["--methods", "raw,bogus"], "unknown method 'bogus'; this run has: raw, mmtunnel"),
     (["--methods", "mmtunel"], "unknown method 'mmtunel' (did you mean 'mmtunnel'?); this run "
                                "has: raw, mmtunnel"),
-    (["--methods", " , "], "--methods is empty; allowed: raw, mmtunnel"),
+    (["--methods", " , "], "--methods ' , ' has an empty name; give method names separated "
+                           "by commas"),
     (["--max-s", "0"], "--max-s must be a number of seconds > 0"),
     (["--max-s", "nan"], "--max-s must be a number of seconds > 0"),
     (["--max-s", "0.05"], "--max-s 0.05 holds no frame: the first is at t = 0.1 s"),

@@ -278,16 +278,22 @@ def _load_scenario(path: str, args: argparse.Namespace | None = None):
         raise SystemExit(f"tunnel-twin: {exc}") from None
 
 
-def _method_list(text: str | None) -> list[str] | None:
-    """A --methods value, ``raw,mmtunnel``, as its names (None when not given); an
-    empty name (``raw,``, ``,``) is left in, for the validation to refuse in one line."""
-    return None if text is None else [m.strip() for m in text.split(",")]
+def _method_list(text: str | None, cmd: str) -> list[str] | None:
+    """A --methods value, ``raw,mmtunnel``, as its names (None when not given). An empty
+    name (``raw,``, ``,``, ``""``) is a one-line error: a typo, never "no method"."""
+    if text is None:
+        return None
+    names = [m.strip() for m in text.split(",")]
+    if not all(names):
+        raise SystemExit(f"tunnel-twin {cmd}: --methods {text!r} has an empty name; give method "
+                         f"names separated by commas, e.g. raw,mmtunnel")
+    return names
 
 
 def _overrides(args: argparse.Namespace) -> dict:
     """The --duration / --seed / --methods a command was given (None where not)."""
     return {"duration_s": getattr(args, "duration", None), "seed": getattr(args, "seed", None),
-            "methods": _method_list(getattr(args, "methods", None))}
+            "methods": _method_list(getattr(args, "methods", None), args.command)}
 
 
 def _run_checked(cmd: str, scn, out: Path, quiet: bool) -> dict:
@@ -482,7 +488,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from twin.replay import ReplayError, record
 
     try:
-        path = record(args.run_dir, args.out, methods=_method_list(args.methods),
+        path = record(args.run_dir, args.out, methods=_method_list(args.methods, "replay"),
                       max_s=args.max_s)
     except ReplayError as exc:          # bad input; anything else is a crash (exit 3)
         raise SystemExit(f"tunnel-twin replay: {exc}") from None

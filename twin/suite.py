@@ -11,7 +11,6 @@ from pathlib import Path
 
 from sumo_networks.paths import PathEscapeError, confined, safe_slug
 
-from .plugins import PluginCheckError, check_plugins
 from .progress import eta
 from .run import run
 from .scenario import ScenarioError, load
@@ -110,11 +109,6 @@ def run_suite(folder: str | Path, junit: str | Path | None = None, out_dir=None,
     scenarios = [_load(p, overrides) for p in files]    # bad input fails before any run
     check_unique_names(files, scenarios)           # JUnit case names and run folders
     dirs = run_dirs(out_dir, files, scenarios)     # slugs of distinct names can collide too
-    for path, scn in zip(files, scenarios):        # every plugin on its test frames, too
-        try:
-            check_plugins(scn)
-        except PluginCheckError as exc:
-            raise ScenarioError(f"{path}: {exc}") from None
     n = len(files)
     records: list[dict | None] = [None] * n
     t0 = time.perf_counter()

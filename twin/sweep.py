@@ -247,7 +247,6 @@ def run_sweep(spec: dict, out_dir: str | Path, workers: int = 1, scheduler: str 
     runs = expand(spec)
     out = Path(out_dir)
     _check_dir(out, spec)
-    _check_plugins(runs)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -275,28 +274,6 @@ def run_sweep(spec: dict, out_dir: str | Path, workers: int = 1, scheduler: str 
             _run_local(todo, out, workers, log)
     log(f"done in {time.perf_counter() - t0:.1f} s")
     return rebuild_results(out)
-
-
-def _check_plugins(runs: list[dict]) -> None:
-    """Each plugin of the sweep on its test frames (twin.plugins.check_plugin), once,
-    with the first run that names it, before anything is written: a bad return is one
-    SweepError, not one failed run per point."""
-    from .bridge import scenario_params
-    from .plugins import PluginCheckError, check_plugin
-
-    seen: set[str] = set()
-    for r in runs:
-        plugins = [p for p in r["scenario"].get("detector", {}).get("plugins", ())
-                   if p not in seen]
-        if not plugins:
-            continue
-        params = scenario_params(from_dict(r["scenario"], source=f"run {r['id']}"))
-        for p in plugins:
-            seen.add(p)
-            try:
-                check_plugin(p, params)
-            except PluginCheckError as exc:
-                raise SweepError(f"run {r['id']} {r['axes']}: {exc}") from None
 
 
 def _report(rec: dict, k: int, n: int, log, t0: float) -> None:
