@@ -30,8 +30,11 @@ test-fast: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q -n auto -m "not slow"
 
+# the benchmarks of the working tree against a reference commit (benchmarks/REFERENCE,
+# or REF=rev), interleaved in one run, ratios printed, history in benchmarks/history.jsonl;
+# BENCH=twin-points,radar-array picks some (benchmarks/compare.py)
 bench: $(STAMP)
-	$(PY) benchmarks/bench_sumo.py
+	$(PY) benchmarks/compare.py $(if $(REF),--ref $(REF)) $(if $(BENCH),--only $(BENCH))
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -2,7 +2,12 @@
 through the straight tunnel, seen by the radar model (about 150 points a frame, a
 third of them ghosts). One JSON object per method, then the speed ratios measured in
 this run: mmtunnel / curve_model, and mmtunnel_plus / mmtunnel (issue 15 asks for at
-least 0.5). Single process, one core."""
+least 0.5). Single process, one core.
+
+    python benchmarks/bench_detector.py [--frames-file F.npz]
+
+--frames-file: the frames are read from F.npz if it exists, else made and saved there,
+so two commits' detectors run on the very same points (benchmarks/compare.py)."""
 
 from __future__ import annotations
 
@@ -61,8 +66,28 @@ def bench(method: str, params, seq, repeats: int = 5) -> dict:
             "points_last_frame": points, "ghosts_last_frame": ghosts}
 
 
-if __name__ == "__main__":
+def frames_cached(path: Path | None):
+    """frames(), or read from / saved to ``path`` (npz: the points and the offsets)."""
+    if path is None:
+        return frames()
+    if path.exists():
+        d = np.load(path)
+        bounds = d["bounds"]
+        seq = [d["points"][a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+        return preset("straight"), placement_pose(preset("straight"), "entrance"), seq
     spec, pose, seq = frames()
+    bounds = np.concatenate([[0], np.cumsum([len(p) for p in seq])])
+    np.savez(path, points=np.concatenate(seq), bounds=bounds)
+    return spec, pose, seq
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(description="detector speed per method")
+    ap.add_argument("--frames-file", type=Path, help="read the frames from (or save them "
+                                                     "to) this .npz file")
+    spec, pose, seq = frames_cached(ap.parse_args().frames_file)
     params = detector_params(spec, pose)
     n_pts = np.mean([len(p) for p in seq])
     results = {}
@@ -72,7 +97,8 @@ if __name__ == "__main__":
         results[m] = r
         print(json.dumps(r), flush=True)
     fps = {m: r["frames_per_s"] for m, r in results.items()}
-    print(json.dumps({"benchmark": "detector_ratio",
-                      "mmtunnel_over_curve_model": round(fps["mmtunnel"] / fps["curve_model"], 2),
-                      "mmtunnel_plus_over_mmtunnel": round(fps["mmtunnel_plus"] / fps["mmtunnel"],
-                                                           2)}))
+    ratios = {"benchmark": "detector_ratio",
+              "mmtunnel_over_curve_model": round(fps["mmtunnel"] / fps["curve_model"], 2)}
+    if "mmtunnel_plus" in fps:          # not in a commit before issue 15
+        ratios["mmtunnel_plus_over_mmtunnel"] = round(fps["mmtunnel_plus"] / fps["mmtunnel"], 2)
+    print(json.dumps(ratios))

@@ -1,7 +1,9 @@
 """Radar model speed: frames per second of Radar.frame() with 12 vehicles (cars and
 trucks, both lanes, 60-340 m) in the straight and curved presets, all three path
 orders on, default (non-ideal) radar, in both measurement modes ("points" and
-"array", issue 13) interleaved in one run, so their ratio is measured on one machine
+"array", issue 13) interleaved in one run; with --measurement MODE [--frames N], one
+mode only, and the time per frame at 5, 10, 20, 40 vehicles (issue 17). By default,
+both interleaved, so their ratio is measured on one machine
 state. The radar is the default one (since issue 14: per_face templates, physical
 walls). Prints one JSON object per preset and mode, then per preset the ratio
 array / points of the time per frame, and for array mode the time per frame at
@@ -156,7 +158,31 @@ def compare_walls(name: str, measurement: str, templates: str = "grid", frames: 
                                             / best["constant"]["ms_per_frame"], 2)}
 
 
+def by_vehicles(measurement: str, frames: int) -> list[dict]:
+    """Issue 17: one mode, both presets at 12 vehicles, then the straight preset's time
+    per frame at 5, 10, 20 and 40 vehicles (it should grow at most linearly)."""
+    rows = [bench(name, frames, measurement) for name in ("straight", "curved")]
+    for n in (5, 10, 20, 40):
+        r = bench("straight", frames, measurement, n=n)
+        rows.append({"benchmark": "radar_by_vehicles", "preset": "straight",
+                     "measurement": measurement, "vehicles": n,
+                     "ms_per_frame": r["ms_per_frame"], "points_per_frame": r["points_per_frame"]})
+    return rows
+
+
 if __name__ == "__main__":
+    if "--measurement" in sys.argv:
+        import argparse
+
+        ap = argparse.ArgumentParser(description="one measurement mode: frames/s at 12 "
+                                                 "vehicles, ms per frame at 5-40 vehicles")
+        ap.add_argument("--measurement", choices=("points", "array"), required=True,
+                        help="the radar's measurement chain")
+        ap.add_argument("--frames", type=int, default=200, help="frames per case (200)")
+        a = ap.parse_args()
+        for row in by_vehicles(a.measurement, a.frames):
+            print(json.dumps(row), flush=True)
+        sys.exit(0)
     if "--walls" in sys.argv:
         for tpl in ("grid", "per_face"):
             for name in ("straight", "curved"):
