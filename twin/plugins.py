@@ -210,15 +210,9 @@ def probe_frame(params) -> np.ndarray:
                             np.full(3, -15.0)])
 
 
-def check_plugins(scn, params=None) -> None:
+def check_plugins(scn, params) -> None:
     """:func:`check_plugin` for every plugin of a Scenario, with the DetectorParams its
-    run gives them (built here when not given)."""
-    if not scn.plugins:
-        return
-    if params is None:
-        from .bridge import scenario_params
-
-        params = scenario_params(scn)
+    run gives them."""
     for spec in scn.plugins:
         check_plugin(spec, params)
 
