@@ -204,38 +204,35 @@ def _lag(tr: pd.DataFrame):
 
 
 def _tracking_metrics(tr: pd.DataFrame, de: pd.DataFrame, strict: bool = False) -> dict:
-    """MOTA, MOTP, IDF1, ID switches and fragmentations with motmetrics; distances are
-    Euclidean, NaN (no match possible) outside the TP box (:func:`tp_box`, the same
-    rule and ``strict`` as the matching)."""
-    import motmetrics as mm
+    """MOTA, MOTP, IDF1, ID switches and fragmentations (twin.mot, motmetrics' rules;
+    tests/test_mot.py keeps them equal to motmetrics); distances are Euclidean, NaN
+    (no match possible) outside the TP box (:func:`tp_box`, the same rule and
+    ``strict`` as the matching). Frames are sliced from arrays sorted by frame, no
+    table per frame."""
+    from .mot import MotAccumulator
 
-    acc = mm.MOTAccumulator(auto_id=False)
-    tr = tr.assign(oid=pd.factorize(tr["vehicle_id"])[0])   # motmetrics wants numeric ids
-    frames = np.union1d(tr["frame"].unique(), de["frame"].unique())
-    tg = dict(tuple(tr.groupby("frame")))
-    dg = dict(tuple(de.groupby("frame")))
-    empty_t = tr.iloc[:0]
-    empty_d = de.iloc[:0]
-    for f in frames:
-        t = tg.get(f, empty_t)
-        d = dg.get(f, empty_d)
-        if len(t) and len(d):
-            ok, dist, _, _ = tp_box(t["x"].to_numpy(), t["y"].to_numpy(),
-                                    t["road_heading"].to_numpy(), d["x"].to_numpy(),
-                                    d["y"].to_numpy(), lon_limit(t["length"].to_numpy(), strict))
+    acc = MotAccumulator()
+    oid = pd.factorize(tr["vehicle_id"])[0]
+    tf, df_ = tr["frame"].to_numpy(), de["frame"].to_numpy()
+    to, do = np.argsort(tf, kind="stable"), np.argsort(df_, kind="stable")
+    tf, df_ = tf[to], df_[do]
+    tx, ty = tr["x"].to_numpy()[to], tr["y"].to_numpy()[to]
+    th = tr["road_heading"].to_numpy()[to]
+    tl = lon_limit(tr["length"].to_numpy()[to], strict)
+    oid = oid[to]
+    dx, dy = de["x"].to_numpy()[do], de["y"].to_numpy()[do]
+    hid = de["track_id"].to_numpy()[do]
+    frames = np.union1d(tf, df_)
+    t0, t1 = np.searchsorted(tf, frames, "left"), np.searchsorted(tf, frames, "right")
+    d0, d1 = np.searchsorted(df_, frames, "left"), np.searchsorted(df_, frames, "right")
+    for a, b, c, e in zip(t0.tolist(), t1.tolist(), d0.tolist(), d1.tolist()):
+        if b > a and e > c:
+            ok, dist, _, _ = tp_box(tx[a:b], ty[a:b], th[a:b], dx[c:e], dy[c:e], tl[a:b])
             dist = np.where(ok, dist, np.nan)
         else:
-            dist = np.zeros((len(t), len(d)))
-        acc.update(t["oid"].tolist(), d["track_id"].tolist(), dist, frameid=int(f))
-    if len(frames) == 0:
-        return {"mota": math.nan, "motp": math.nan, "idf1": math.nan, "id_switches": 0,
-                "fragmentations": 0}
-    mh = mm.metrics.create()
-    s = mh.compute(acc, metrics=["mota", "motp", "idf1", "num_switches", "num_fragmentations"],
-                   name="m")
-    return {"mota": float(s["mota"].iloc[0]), "motp": float(s["motp"].iloc[0]),
-            "idf1": float(s["idf1"].iloc[0]), "id_switches": int(s["num_switches"].iloc[0]),
-            "fragmentations": int(s["num_fragmentations"].iloc[0])}
+            dist = np.zeros((b - a, e - c))
+        acc.update(oid[a:b].tolist(), hid[c:e].tolist(), dist)
+    return acc.metrics()
 
 
 #: bins of where a ghost's bounce lands on the cross-section: the elevation of its

@@ -1,0 +1,125 @@
+"""twin.mot against motmetrics, the reference (issue 17: tracking metrics computed
+directly): the same MOTA, MOTP, IDF1, ID switches and fragmentations on random
+sequences built to switch, fragment and tie, and on real runs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from twin.mot import MotAccumulator, frames_of_tables
+from twin.mot import motmetrics_reference as reference
+from twin.scoring import _tracking_metrics, match
+
+KEYS = ("mota", "motp", "idf1", "id_switches", "fragmentations")
+
+
+def ours(frames) -> dict:
+    acc = MotAccumulator()
+    for o, h, d in frames:
+        acc.update(o, h, d)
+    return acc.metrics()
+
+
+def same(a: dict, b: dict) -> None:
+    for k in KEYS:
+        x, y = a[k], b[k]
+        if isinstance(y, float) and math.isnan(y):
+            assert math.isnan(x), (k, x, y)
+        elif k == "motp":
+            assert x == pytest.approx(y, rel=1e-12, abs=1e-12), (k, x, y)
+        else:
+            assert x == y, (k, x, y)
+
+
+def random_sequence(rng, n_frames=40):
+    """Objects that come and go; hypotheses that follow them with noise, drop out,
+    swap ids, are born anew, plus clutter; a gate that cuts some pairs (NaN)."""
+    n_obj = int(rng.integers(1, 7))
+    pos = rng.uniform(0, 30, n_obj)
+    alive = rng.random(n_obj) < 0.8
+    hyp_of = {o: o + 100 for o in range(n_obj)}
+    next_h = 200
+    frames = []
+    for _ in range(n_frames):
+        pos += rng.normal(1.0, 0.3, n_obj)
+        alive ^= rng.random(n_obj) < 0.1
+        oids = [o for o in range(n_obj) if alive[o]]
+        hids, hx = [], []
+        for o in oids:
+            if rng.random() < 0.15:
+                continue                                  # missed
+            if rng.random() < 0.08:
+                hyp_of[o] = next_h                        # a new id for the same object
+                next_h += 1
+            if rng.random() < 0.05 and len(oids) > 1:     # two objects swap their ids
+                other = oids[int(rng.integers(len(oids)))]
+                hyp_of[o], hyp_of[other] = hyp_of[other], hyp_of[o]
+            if hyp_of[o] in hids:
+                continue
+            hids.append(hyp_of[o])
+            hx.append(pos[o] + rng.normal(0, 0.8))
+        for _ in range(int(rng.poisson(0.5))):            # clutter
+            hids.append(next_h)
+            next_h += 1
+            hx.append(rng.uniform(0, 60))
+        d = np.abs(np.array([pos[o] for o in oids])[:, None] - np.array(hx)[None, :]) \
+            if oids and hids else np.zeros((len(oids), len(hids)))
+        if rng.random() < 0.3 and d.size:                 # exact ties now and then
+            d = np.round(d)
+        d = np.where(d <= 2.5, d, np.nan)
+        frames.append((oids, hids, d))
+    return frames
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_equal_to_motmetrics_on_random_sequences(seed):
+    rng = np.random.default_rng(seed)
+    frames = random_sequence(rng)
+    same(ours(frames), reference(frames))
+
+
+def test_the_sequences_exercise_every_rule():
+    """Across the seeds, switches, fragmentations, misses and false positives occur (a
+    test on sequences without them would prove little)."""
+    tot = {"id_switches": 0, "fragmentations": 0}
+    for seed in range(60):
+        m = ours(random_sequence(np.random.default_rng(seed)))
+        for k in tot:
+            tot[k] += m[k]
+    assert tot["id_switches"] > 20 and tot["fragmentations"] > 20
+
+
+def test_edge_cases():
+    same(ours([]), reference([]))
+    only_fp = [([], [1, 2], np.zeros((0, 2))), ([], [3], np.zeros((0, 1)))]
+    same(ours(only_fp), reference(only_fp))
+    only_miss = [([1], [], np.zeros((1, 0))), ([1, 2], [], np.zeros((2, 0)))]
+    same(ours(only_miss), reference(only_miss))
+    gated = [([1], [7], np.array([[np.nan]])), ([1], [7], np.array([[0.5]]))]
+    same(ours(gated), reference(gated))
+
+
+def test_equal_to_motmetrics_on_real_runs(tmp_path):
+    """A real twin run (cars, trucks, an occlusion, all methods): each method's figures
+    from scoring equal motmetrics' on the same matched tables."""
+    from test_exit_codes import SMALL
+    from twin.run import run
+    from twin.scenario import from_dict
+
+    scn = from_dict(SMALL | {"duration_s": 30.0, "traffic": {
+        "flow": [{"vclass": "car", "per_hour": 1500.0}, {"vclass": "box_truck", "per_hour": 400.0}]},
+        "detector": {"methods": ["raw", "ghost_removal", "mmtunnel"]}})
+    out = tmp_path / "r"
+    summary = run(scn, out)
+    truth = pd.read_parquet(out / "truth.parquet")
+    dets = pd.read_parquet(out / "detections.parquet")
+    for m in ("raw", "ghost_removal", "mmtunnel"):
+        tr, de = match(truth, dets[dets["method"] == m])
+        want = reference(frames_of_tables(tr, de))
+        same(_tracking_metrics(tr, de), want)
+        same({k: summary["methods"][m][k] for k in KEYS}, want)
+        assert want["id_switches"] + want["fragmentations"] > 0 or m == "mmtunnel"
