@@ -242,3 +242,10 @@ class InitFails:
 
     def process(self, points, t):
         return []
+
+
+class NoTracks:
+    """Never reports a track: every vehicle-frame a miss."""
+
+    def process(self, points, t):
+        return np.zeros(0, detector.TRACK_DTYPE)

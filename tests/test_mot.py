@@ -123,3 +123,95 @@ def test_equal_to_motmetrics_on_real_runs(tmp_path):
         same(_tracking_metrics(tr, de), want)
         same({k: summary["methods"][m][k] for k in KEYS}, want)
         assert want["id_switches"] + want["fragmentations"] > 0 or m == "mmtunnel"
+
+
+def _equal_figures(a, b, path=""):
+    if isinstance(a, dict):
+        assert list(a) == list(b), (path, list(a), list(b))
+        for k in a:
+            _equal_figures(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, float) and math.isnan(a):
+        assert isinstance(b, float) and math.isnan(b), (path, a, b)
+    else:
+        assert a == b, (path, a, b)
+
+
+def test_scoring_block_by_block_equals_the_whole(tmp_path):
+    """twin.scoring.MethodScore fed a run's frames in blocks (as a long run streams
+    them) gives every figure of score_method on the whole tables, to the bit."""
+    from test_exit_codes import SMALL
+    from twin.run import run
+    from twin.scenario import from_dict
+    from twin.scoring import MethodScore, score_method
+
+    scn = from_dict(SMALL | {"duration_s": 25.0, "traffic": {
+        "flow": [{"vclass": "car", "per_hour": 1800.0}, {"vclass": "box_truck", "per_hour": 500.0}]},
+        "detector": {"methods": ["raw", "mmtunnel"]}})
+    out = tmp_path / "r"
+    run(scn, out)
+    truth = pd.read_parquet(out / "truth.parquet")
+    dets = pd.read_parquet(out / "detections.parquet")
+    for m in ("raw", "mmtunnel"):
+        d = dets[dets["method"] == m]
+        whole = score_method(truth, d)
+        for block in (1, 7, 64):
+            score = MethodScore()
+            for f0 in range(0, scn.frames, block):
+                sel_t = truth["frame"].between(f0, f0 + block - 1)
+                sel_d = d["frame"].between(f0, f0 + block - 1)
+                score.add(truth[sel_t], d[sel_d])
+            _equal_figures(score.result(), whole)
+        assert whole["tp"] > 50 and whole["vehicles_in_region"] > 3
+
+
+def test_the_12_plus_bin_counts_each_vehicle_frame_once():
+    """Frames with 12 and with 13 vehicles in range: the 12+ bin holds their 25 vehicle-
+    frames once (it counted the rows of every frame >= 12 once per distinct count)."""
+    from twin.scoring import score_method
+
+    rows = []
+    for frame, n in ((0, 12), (1, 13), (2, 3)):
+        for i in range(n):
+            rows.append({"frame": frame, "t": 0.1 * (frame + 1), "vehicle_id": f"v{i}",
+                         "vclass": "car", "x": 100.0 + 10 * i, "y": 0.0, "heading": 0.0,
+                         "road_heading": 0.0, "s": 100.0 + 10 * i, "n": 0.0, "ds": 100.0,
+                         "length": 4.5, "width": 1.8, "height": 1.5, "speed": 10.0,
+                         "visible_fraction": 1.0, "occluded": False, "occluded_by": "",
+                         "in_region": True, "ghost_points": 0})
+    truth = pd.DataFrame(rows)
+    dets = pd.DataFrame({"method": "x", "frame": [0], "t": [0.1], "track_id": [1],
+                         "x": [100.0], "y": [0.0], "vx": [0.0], "vy": [0.0], "s": [100.0],
+                         "ds": [100.0], "in_region": [True]})
+    s = score_method(truth, dets)
+    assert s["by_count"]["12+"] == {**s["by_count"]["12+"], "tp": 1, "fn": 24, "fp": 0}
+    assert s["by_count"]["3"]["fn"] == 3 and list(s["by_count"]) == ["3", "12+"]
+
+
+def test_a_streamed_run_scores_as_its_tables_do(tmp_path):
+    """run() scores block by block as the loop streams (chunk_frames=16 here); its
+    summary equals summarize() over the whole tables read back, figure for figure."""
+    from test_exit_codes import SMALL
+    from twin.run import run, summarize
+    from twin.rundir import load_run
+    from twin.scenario import from_dict
+
+    scn = from_dict(SMALL | {"duration_s": 20.0, "traffic": {
+        "flow": [{"vclass": "car", "per_hour": 1800.0}, {"vclass": "flatbed", "per_hour": 400.0}]},
+        "detector": {"methods": ["raw", "ghost_removal", "mmtunnel"],
+                     "plugins": ["plugins:NoTracks"]}})
+    out = tmp_path / "r"
+    streamed = run(scn, out, chunk_frames=16)
+    assert streamed["methods"]["NoTracks"]["fn"] == streamed["truth_vehicle_frames_in_region"] > 0
+    summary, truth, points, corrections, detections = load_run(out)
+    whole = summarize(scn, truth, points, corrections, detections)
+    for m, fig in streamed["methods"].items():
+        fig = {k: v for k, v in fig.items() if k != "frames_per_s"}
+        _equal_figures(json_roundtrip(fig), json_roundtrip(whole["methods"][m]))
+    for k in ("points", "truth_vehicle_frames_in_region", "occluded_vehicle_frames_in_region"):
+        assert streamed[k] == whole[k]
+
+
+def json_roundtrip(d):
+    import json
+
+    return json.loads(json.dumps(d), parse_constant=lambda c: float(c))

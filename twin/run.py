@@ -160,10 +160,16 @@ def _section(scn: Scenario) -> tuple[float, float]:
 
 def summarize(scn: Scenario, truth, points, corrections, detections, busy=None,
               sumo_stats=None, stage=None, ghost: dict | None = None,
-              n_points: int | None = None, frames: int | None = None) -> dict:
+              n_points: int | None = None, frames: int | None = None,
+              scores: dict | None = None, counts: tuple[int, int] | None = None) -> dict:
     """summary.json's content from the tables (and timings, if measured). ``ghost``
     (per method, summed ghost_counts) replaces points/corrections for long runs;
-    truth and detections may then hold only their in-region rows."""
+    truth and detections may then hold only their in-region rows. ``scores`` (per
+    method, a twin.scoring.MethodScore fed block by block) replaces the tables
+    altogether, with ``counts`` = (truth vehicle-frames in region, of them occluded)."""
+    if scores is not None:
+        return _summary(scn, {m: sc.result((ghost or {}).get(m)) for m, sc in scores.items()},
+                        frames, n_points, counts, busy, sumo_stats, stage)
     if frames is None:
         frames = int(truth["frame"].max()) + 1 if len(truth) else scn.frames
     names = list(dict.fromkeys(
@@ -177,9 +183,20 @@ def summarize(scn: Scenario, truth, points, corrections, detections, busy=None,
         else:
             sc = score_method(truth, detections[detections["method"] == m], points,
                               corrections[corrections["method"] == m], section=_section(scn))
+        methods[m] = sc
+    n_in = int(truth["in_region"].sum()) if len(truth) else 0
+    n_occ = int((truth["in_region"] & truth["occluded"]).sum()) if len(truth) else 0
+    return _summary(scn, methods, frames, n_points if n_points is not None else len(points),
+                    (n_in, n_occ), busy, sumo_stats, stage)
+
+
+def _summary(scn: Scenario, methods: dict, frames: int, n_points: int,
+             counts: tuple[int, int], busy, sumo_stats, stage) -> dict:
+    """summary.json from the methods' figures: the run's description, its counts, each
+    method's frames/s (from ``busy``), SUMO's statistics and the stages' seconds."""
+    for m, sc in methods.items():
         if busy is not None and m in busy:
             sc["frames_per_s"] = frames / busy[m] if busy[m] > 0 else math.nan
-        methods[m] = sc
     pose = scn.radar_pose
     summary = {
         "format_version": RUN_FORMAT_VERSION,
@@ -191,10 +208,9 @@ def summarize(scn: Scenario, truth, points, corrections, detections, busy=None,
         # the sensing region's near/far, m from the radar along the road (the in-region
         # rule's; the plots' window)
         "sensing_m": list(scn.algorithm.sensing_m),
-        "points": int(n_points if n_points is not None else len(points)),
-        "truth_vehicle_frames_in_region": int(truth["in_region"].sum()) if len(truth) else 0,
-        "occluded_vehicle_frames_in_region": int((truth["in_region"] & truth["occluded"]).sum())
-        if len(truth) else 0,
+        "points": int(n_points),
+        "truth_vehicle_frames_in_region": int(counts[0]),
+        "occluded_vehicle_frames_in_region": int(counts[1]),
         "methods": methods,
     }
     if sumo_stats is not None:
@@ -206,73 +222,77 @@ def summarize(scn: Scenario, truth, points, corrections, detections, busy=None,
     return _jsonable(summary)
 
 
+def method_names(scn: Scenario) -> list[str]:
+    """The names of a run's methods, in the order the loop runs them: the scenario's
+    methods (oracles included), then its plugins."""
+    return list(scn.methods) + [plugin_name(p) for p in scn.plugins]
+
+
+class _BlockScorer:
+    """A run's scoring, block by block, as the loop streams its tables: each method's
+    twin.scoring.MethodScore gets the block's in-region truth and its detections,
+    ghost_in_box's counts are summed, the in-region counts kept. Nothing of a block is
+    kept after it, so a one-hour run scores at flat memory."""
+
+    def __init__(self, scn: Scenario):
+        from .scoring import MethodScore
+
+        self.scn = scn
+        self.scores = {m: MethodScore() for m in method_names(scn)}
+        self.ghost: dict[str, dict] = {}
+        self.points = self.in_region = self.occluded = 0
+
+    def __call__(self, truth, points, corrections, detections) -> None:
+        from .scoring import add_ghost_counts, ghost_counts
+
+        self.points += len(points)
+        for m, c in corrections.groupby("method"):
+            self.ghost[m] = add_ghost_counts(self.ghost.get(m), ghost_counts(
+                truth, points, c, _section(self.scn)))
+        tr = truth[truth["in_region"]]
+        self.in_region += len(tr)
+        self.occluded += int(tr["occluded"].sum())
+        de = detections[detections["in_region"]]
+        by = dict(tuple(de.groupby("method")))
+        for m, score in self.scores.items():
+            score.add(tr, by.get(m, de.iloc[:0]))
+
+    def summary(self, busy, stats, stage) -> dict:
+        return summarize(self.scn, None, None, None, None, busy, stats, stage,
+                         ghost=self.ghost, n_points=self.points, frames=self.scn.frames,
+                         scores=self.scores, counts=(self.in_region, self.occluded))
+
+
 def run(scn: Scenario, out_dir: str | Path | None = None, quiet: bool = True,
         chunk_frames: int = CHUNK_FRAMES) -> dict:
     """Simulate, score and (with out_dir) write the run directory. Returns the summary.
-    Without out_dir nothing is written (see :func:`_metrics_only`): the same summary.
+    Without out_dir nothing is written: the same summary.
 
     The tables are streamed to parquet block by block (``chunk_frames`` frames) into a
-    staging folder, so a one-hour run keeps only one block of points in memory; truth
-    and detections are read back for scoring, ghost_in_box is summed block by block.
-    Then :func:`twin.rundir.land` renames everything into place, summary.json last.
-    If anything fails before that, the files already in ``out_dir`` are left as they
-    were (a hard kill can leave a ``.writing-*`` staging folder beside them)."""
-    from .scoring import add_ghost_counts, ghost_counts
-
+    staging folder and scored block by block as they come (:class:`_BlockScorer`),
+    so a one-hour run keeps only one block in memory. Then :func:`twin.rundir.land`
+    renames everything into place, summary.json last. If anything fails before that,
+    the files already in ``out_dir`` are left as they were (a hard kill can leave a
+    ``.writing-*`` staging folder beside them)."""
+    scorer = _BlockScorer(scn)
     if out_dir is None:
-        return _metrics_only(scn, quiet, chunk_frames)
+        _, _, _, _, busy, stage, stats = simulate(scn, quiet, scorer, chunk_frames)
+        return scorer.summary(busy, stats, stage)
     out = Path(out_dir)
-    ghost: dict[str, dict] = {}
-    count = {"points": 0}
     with staging(out) as tmp:
         writer = BlockWriter(tmp)
 
         def on_chunk(truth, points, corrections, detections):
             for name, df in zip(TABLES, (truth, points, corrections, detections)):
                 writer.write(name, df)
-            count["points"] += len(points)
-            for m, c in corrections.groupby("method"):
-                ghost[m] = add_ghost_counts(ghost.get(m), ghost_counts(truth, points, c,
-                                                                       _section(scn)))
+            scorer(truth, points, corrections, detections)
 
         try:
             _, _, _, _, busy, stage, stats = simulate(scn, quiet, on_chunk, chunk_frames,
                                                       sumo_dir=tmp / SUMO_DIR)
         finally:
             writer.close()
-        # scoring needs only the rows in the sensing region (ghost_in_box was summed
-        # block by block): read back those, not the whole hour
-        inr = [("in_region", "==", True)]
-        truth = pd.read_parquet(tmp / "truth.parquet", filters=inr)
-        detections = pd.read_parquet(tmp / "detections.parquet", filters=inr)
-        summary = summarize(scn, truth, None, None, detections, busy, stats, stage,
-                            ghost={m: ghost.get(m) for m in busy}, n_points=count["points"],
-                            frames=scn.frames)
+        summary = scorer.summary(busy, stats, stage)
         write_gui_files(scn, tmp / SUMO_DIR)     # the radar and the view, for sumo-gui
         land(tmp, out, TABLES, summary, folders=(SUMO_DIR,))
     return summary
-
-
-def _metrics_only(scn: Scenario, quiet: bool, chunk_frames: int) -> dict:
-    """:func:`run`'s summary without writing anything (a sweep's or a suite's run):
-    block by block, ghost_in_box is summed and only the in-region rows of truth and
-    detections are kept, the rows :func:`run` reads back from its parquet files."""
-    from .scoring import add_ghost_counts, ghost_counts
-
-    ghost: dict[str, dict] = {}
-    count = {"points": 0}
-    kept: dict[str, list] = {"truth": [], "detections": []}
-
-    def on_chunk(truth, points, corrections, detections):
-        count["points"] += len(points)
-        for m, c in corrections.groupby("method"):
-            ghost[m] = add_ghost_counts(ghost.get(m), ghost_counts(truth, points, c,
-                                                                   _section(scn)))
-        kept["truth"].append(truth[truth["in_region"]])
-        kept["detections"].append(detections[detections["in_region"]])
-
-    _, _, _, _, busy, stage, stats = simulate(scn, quiet, on_chunk, chunk_frames)
-    truth, detections = (pd.concat(kept[n], ignore_index=True) for n in ("truth", "detections"))
-    return summarize(scn, truth, None, None, detections, busy, stats, stage,
-                     ghost={m: ghost.get(m) for m in busy}, n_points=count["points"],
-                     frames=scn.frames)

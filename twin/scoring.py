@@ -33,6 +33,8 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
+from .mot import MotAccumulator
+
 LAT_MAX_M = 1.5
 LON_MAX_M = 5.0
 #: past the end of a long vehicle, m: one range cell of the paper's radar (ASN850).
@@ -136,90 +138,139 @@ def score_method(truth: pd.DataFrame, dets: pd.DataFrame, points: pd.DataFrame |
                  section: tuple[float, float] | None = None) -> dict:
     """All figures of one method. ``truth`` and ``dets`` as in truth.parquet and
     detections.parquet (one method); ``points``/``corrections`` for ghost_in_box, or
-    ``ghost``, the ghost_counts already summed over the run's blocks."""
-    tr, de = match(truth, dets, strict)
-    tp = int(tr["tp"].sum())
-    fn = int(len(tr) - tp)
-    fp = int(len(de) - de["tp"].sum())
-    out = prf(tp, fp, fn)
-    occ = tr[tr["occluded"]]
-    out["occluded_frames"] = int(len(occ))
-    out["occluded_recall"] = float(occ["tp"].mean()) if len(occ) else math.nan
-    reach = occ[occ["ghost_points"] > 0]
-    out["occluded_reachable_frames"] = int(len(reach))
-    out["occluded_recall_reachable"] = float(reach["tp"].mean()) if len(reach) else math.nan
-    # what hides the occluded (run format 3): another vehicle, or the tunnel wall
-    for cause in ("vehicle", "wall"):
-        by = occ[occ["occluded_by"] == cause] if "occluded_by" in occ else occ.iloc[:0]
-        out[f"occluded_frames_{cause}"] = int(len(by))
-        out[f"occluded_recall_{cause}"] = float(by["tp"].mean()) if len(by) else math.nan
-    vis = tr[~tr["occluded"]]
-    out["visible_recall"] = float(vis["tp"].mean()) if len(vis) else math.nan
-    # by vehicle class: recall (an FP has no class)
-    out["by_class"] = {c: {"tp": int(g["tp"].sum()), "fn": int((~g["tp"]).sum()),
-                           "recall": float(g["tp"].mean())} for c, g in tr.groupby("vclass")}
-    # by range bin: TP/FN by the truth's distance, FP by the detection's
-    bins = np.array(RANGE_BINS_M)
-    tb = np.digitize(tr["ds"], bins) - 1
-    db = np.digitize(de["ds"], bins) - 1
-    out["by_range"] = {}
-    for i in range(len(bins) - 1):
-        key = f"{bins[i]}-{bins[i + 1]}"
-        tpi = int(tr["tp"][tb == i].sum())
-        out["by_range"][key] = prf(tpi, int((~de["tp"][db == i]).sum()),
-                                   int((tb == i).sum()) - tpi)
-    # by the number of vehicles in range in the frame
-    count = tr.groupby("frame")["vehicle_id"].transform("size")
-    fcount = count.groupby(tr["frame"]).first()
-    dcount = de["frame"].map(fcount).fillna(0).astype(int)
-    out["by_count"] = {}
-    for n in sorted(set(count.astype(int))):
-        key = str(n) if n < 12 else "12+"
-        sel_t = (count.astype(int) == n) if n < 12 else (count >= 12)
-        sel_d = (dcount == n) if n < 12 else (dcount >= 12)
-        tpi = int(tr["tp"][sel_t].sum())
-        prev = out["by_count"].get(key, {"tp": 0, "fp": 0, "fn": 0})
-        out["by_count"][key] = prf(prev["tp"] + tpi,
-                                   prev["fp"] + int((~de["tp"][sel_d]).sum()),
-                                   prev["fn"] + int(sel_t.sum()) - tpi)
-    out["spatial_lag_m"], out["vehicles_detected"], out["vehicles_in_region"] = _lag(tr)
-    out.update(_tracking_metrics(tr, de, strict))
-    if ghost is not None:
-        out.update(ghost_figures(ghost))
-    elif points is not None and corrections is not None:
-        out.update(ghost_in_box(truth, points, corrections, section))
-    return out
+    ``ghost``, the ghost_counts already summed over the run's blocks. One block of
+    :class:`MethodScore`."""
+    score = MethodScore(strict)
+    score.add(truth, dets)
+    if ghost is None and points is not None and corrections is not None:
+        ghost = ghost_counts(truth, points, corrections, section)
+    return score.result(ghost)
 
 
-def _lag(tr: pd.DataFrame):
-    """mmTunnel Fig. 13b: distance from where a vehicle enters the sensing region to
-    where it is first detected (first TP), mean over detected vehicles, m."""
-    if len(tr) == 0:
-        return math.nan, 0, 0
-    g = tr.sort_values("frame").groupby("vehicle_id")
-    entry = g["ds"].first()
-    first_tp = tr[tr["tp"]].sort_values("frame").groupby("vehicle_id")["ds"].first()
-    lag = (first_tp - entry.reindex(first_tp.index)).abs()
-    return (float(lag.mean()) if len(lag) else math.nan), int(len(first_tp)), int(len(entry))
+class MethodScore:
+    """Every figure of one method, block by block: :meth:`add` the truth and detection
+    rows of whole frames, in frame order (a run's blocks); :meth:`result` at the end.
+    :func:`score_method` is one block. The state is counters and a few dictionaries
+    (the per-vehicle entry and first-TP distances, twin.mot's), so a long run's
+    scoring stays flat in memory."""
+
+    def __init__(self, strict: bool = False):
+        self.strict = strict
+        self.tp = self.fp = self.fn = 0
+        # (frames, TPs) of: occluded, occluded with a ghost point, occluded by a
+        # vehicle, by the wall, visible
+        self.groups = {k: [0, 0] for k in ("occluded", "reachable", "vehicle", "wall",
+                                           "visible")}
+        self.by_class: dict[str, list[int]] = {}
+        self.by_range = [[0, 0, 0] for _ in range(len(RANGE_BINS_M) - 1)]   # tp, fp, fn
+        self.by_count: dict[int, list[int]] = {}                             # tp, fp, fn
+        self.entry: dict[str, float] = {}       # vehicle -> ds where it entered the region
+        self.first_tp: dict[str, float] = {}    # vehicle -> ds of its first TP
+        self.mot = MotAccumulator()
+
+    def add(self, truth: pd.DataFrame, dets: pd.DataFrame) -> None:
+        tr, de = match(truth, dets, self.strict)
+        ttp, dtp = tr["tp"].to_numpy(bool), de["tp"].to_numpy(bool)
+        self.tp += int(ttp.sum())
+        self.fn += int(len(tr) - ttp.sum())
+        self.fp += int(len(de) - dtp.sum())
+        occ = tr["occluded"].to_numpy(bool)
+        cause = tr["occluded_by"].to_numpy() if "occluded_by" in tr else np.full(len(tr), "")
+        for k, sel in (("occluded", occ), ("reachable", occ & (tr["ghost_points"].to_numpy() > 0)),
+                       ("vehicle", occ & (cause == "vehicle")), ("wall", occ & (cause == "wall")),
+                       ("visible", ~occ)):
+            self.groups[k][0] += int(sel.sum())
+            self.groups[k][1] += int(ttp[sel].sum())
+        for c, g in tr.groupby("vclass"):
+            n = self.by_class.setdefault(c, [0, 0])
+            n[0] += int(g["tp"].sum())
+            n[1] += int((~g["tp"]).sum())
+        bins = np.array(RANGE_BINS_M)
+        tb = np.digitize(tr["ds"], bins) - 1
+        db = np.digitize(de["ds"], bins) - 1
+        for i in range(len(bins) - 1):
+            tpi = int(ttp[tb == i].sum())
+            self.by_range[i][0] += tpi
+            self.by_range[i][1] += int((~dtp[db == i]).sum())
+            self.by_range[i][2] += int((tb == i).sum()) - tpi
+        # the number of vehicles in range in the frame, truth's; a detection takes its
+        # frame's (0: none in range, in no bin)
+        count = tr.groupby("frame")["vehicle_id"].transform("size").to_numpy()
+        fcount = pd.Series(count, index=tr["frame"].to_numpy()).groupby(level=0).first()
+        dcount = de["frame"].map(fcount).fillna(0).astype(int).to_numpy()
+        for n in np.unique(count).tolist():
+            b = self.by_count.setdefault(min(n, 12), [0, 0, 0])
+            sel_t, sel_d = count == n, dcount == n
+            tpi = int(ttp[sel_t].sum())
+            b[0] += tpi
+            b[1] += int((~dtp[sel_d]).sum())
+            b[2] += int(sel_t.sum()) - tpi
+        # spatial lag: where each vehicle entered, where it was first a TP
+        order = np.argsort(tr["frame"].to_numpy(), kind="stable")
+        vid, ds = tr["vehicle_id"].to_numpy()[order], tr["ds"].to_numpy()[order]
+        for v, d, hit in zip(vid.tolist(), ds.tolist(), ttp[order].tolist()):
+            self.entry.setdefault(v, d)
+            if hit:
+                self.first_tp.setdefault(v, d)
+        _feed_tracking(self.mot, tr, de, self.strict)
+
+    def result(self, ghost: dict | None = None) -> dict:
+        out = prf(self.tp, self.fp, self.fn)
+
+        def share(k):
+            n, t = self.groups[k]
+            return t / n if n else math.nan
+
+        out["occluded_frames"] = self.groups["occluded"][0]
+        out["occluded_recall"] = share("occluded")
+        out["occluded_reachable_frames"] = self.groups["reachable"][0]
+        out["occluded_recall_reachable"] = share("reachable")
+        for cause in ("vehicle", "wall"):
+            out[f"occluded_frames_{cause}"] = self.groups[cause][0]
+            out[f"occluded_recall_{cause}"] = share(cause)
+        out["visible_recall"] = share("visible")
+        out["by_class"] = {c: {"tp": t, "fn": f, "recall": t / (t + f)}
+                           for c, (t, f) in sorted(self.by_class.items())}
+        bins = RANGE_BINS_M
+        out["by_range"] = {f"{bins[i]}-{bins[i + 1]}": prf(*self.by_range[i])
+                           for i in range(len(bins) - 1)}
+        out["by_count"] = {(str(n) if n < 12 else "12+"): prf(*v)
+                           for n, v in sorted(self.by_count.items())}
+        if self.first_tp:
+            first = pd.Series(self.first_tp).sort_index()
+            entry = pd.Series(self.entry).reindex(first.index)
+            out["spatial_lag_m"] = float((first - entry).abs().mean())
+        else:
+            out["spatial_lag_m"] = math.nan
+        out["vehicles_detected"], out["vehicles_in_region"] = len(self.first_tp), len(self.entry)
+        out.update(self.mot.metrics())
+        if ghost is not None:
+            out.update(ghost_figures(ghost))
+        return out
 
 
 def _tracking_metrics(tr: pd.DataFrame, de: pd.DataFrame, strict: bool = False) -> dict:
-    """MOTA, MOTP, IDF1, ID switches and fragmentations (twin.mot, motmetrics' rules;
-    tests/test_mot.py keeps them equal to motmetrics); distances are Euclidean, NaN
-    (no match possible) outside the TP box (:func:`tp_box`, the same rule and
-    ``strict`` as the matching). Frames are sliced from arrays sorted by frame, no
-    table per frame."""
-    from .mot import MotAccumulator
-
+    """MOTA, MOTP, IDF1, ID switches and fragmentations of matched tables (twin.mot,
+    motmetrics' rules; tests/test_mot.py keeps them equal to motmetrics)."""
     acc = MotAccumulator()
-    oid = pd.factorize(tr["vehicle_id"])[0]
+    _feed_tracking(acc, tr, de, strict)
+    return acc.metrics()
+
+
+def _feed_tracking(acc: MotAccumulator, tr: pd.DataFrame, de: pd.DataFrame,
+                   strict: bool = False) -> None:
+    """Feed the frames of matched truth and detection tables to ``acc``, in frame
+    order; distances are Euclidean, NaN (no match possible) outside the TP box
+    (:func:`tp_box`, the same rule and ``strict`` as the matching). Objects are the
+    vehicle ids, hypotheses the track ids; frames are sliced from arrays sorted by
+    frame, no table per frame."""
     tf, df_ = tr["frame"].to_numpy(), de["frame"].to_numpy()
     to, do = np.argsort(tf, kind="stable"), np.argsort(df_, kind="stable")
     tf, df_ = tf[to], df_[do]
     tx, ty = tr["x"].to_numpy()[to], tr["y"].to_numpy()[to]
     th = tr["road_heading"].to_numpy()[to]
     tl = lon_limit(tr["length"].to_numpy()[to], strict)
-    oid = oid[to]
+    oid = tr["vehicle_id"].to_numpy()[to]
     dx, dy = de["x"].to_numpy()[do], de["y"].to_numpy()[do]
     hid = de["track_id"].to_numpy()[do]
     frames = np.union1d(tf, df_)
@@ -232,7 +283,6 @@ def _tracking_metrics(tr: pd.DataFrame, de: pd.DataFrame, strict: bool = False) 
         else:
             dist = np.zeros((b - a, e - c))
         acc.update(oid[a:b].tolist(), hid[c:e].tolist(), dist)
-    return acc.metrics()
 
 
 #: bins of where a ghost's bounce lands on the cross-section: the elevation of its
