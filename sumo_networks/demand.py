@@ -232,6 +232,8 @@ def event_changes(events, posted_mps: float, n_steps: int,
     closures = [(f"{e.edge}_{e.lane}", e) for e in events if isinstance(e, LaneClosure)]
     state: dict[tuple[str, str], object] = {}
     out: list[tuple[int, str, str, object]] = []
+    if not edges and not lanes:
+        return out
     for k in range(n_steps):
         t = round(k * step_s, 9)        # the time Simulation.step has reached (same rounding)
         for edge in edges:

@@ -103,6 +103,24 @@ def test_edge_cases():
     same(ours(gated), reference(gated))
 
 
+def _frames_by_groupby(tr, de):
+    """The frames built independently: a table per frame (the scoring before issue 17)."""
+    from twin.scoring import lon_limit, tp_box
+
+    frames = []
+    for f in np.union1d(tr["frame"].unique(), de["frame"].unique()):
+        t, d = tr[tr["frame"] == f], de[de["frame"] == f]
+        if len(t) and len(d):
+            ok, dist, _, _ = tp_box(t["x"].to_numpy(), t["y"].to_numpy(),
+                                    t["road_heading"].to_numpy(), d["x"].to_numpy(),
+                                    d["y"].to_numpy(), lon_limit(t["length"].to_numpy()))
+            dist = np.where(ok, dist, np.nan)
+        else:
+            dist = np.zeros((len(t), len(d)))
+        frames.append((t["vehicle_id"].tolist(), d["track_id"].tolist(), dist))
+    return frames
+
+
 def test_equal_to_motmetrics_on_real_runs(tmp_path):
     """A real twin run (cars, trucks, an occlusion, all methods): each method's figures
     from scoring equal motmetrics' on the same matched tables."""
@@ -119,7 +137,14 @@ def test_equal_to_motmetrics_on_real_runs(tmp_path):
     dets = pd.read_parquet(out / "detections.parquet")
     for m in ("raw", "ghost_removal", "mmtunnel"):
         tr, de = match(truth, dets[dets["method"] == m])
-        want = reference(frames_of_tables(tr, de))
+        frames = frames_of_tables(tr, de)
+        # the scoring's feed (arrays sorted and sliced by frame) against a table per frame
+        by_table = _frames_by_groupby(tr, de)
+        assert len(frames) == len(by_table)
+        for (o, h, d), (o2, h2, d2) in zip(frames, by_table):
+            assert o == o2 and h == h2
+            np.testing.assert_array_equal(d, d2)
+        want = reference(frames)
         same(_tracking_metrics(tr, de), want)
         same({k: summary["methods"][m][k] for k in KEYS}, want)
         assert want["id_switches"] + want["fragmentations"] > 0 or m == "mmtunnel"

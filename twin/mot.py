@@ -146,28 +146,22 @@ class MotAccumulator:
                 "id_switches": int(self.switches), "fragmentations": int(self.fragmentations)}
 
 
+class _Frames(list):
+    """Records what twin.scoring feeds an accumulator: (oids, hids, dists) per frame."""
+
+    def update(self, oids, hids, dists) -> None:
+        self.append((list(oids), list(hids), np.asarray(dists, dtype=float)))
+
+
 def frames_of_tables(tr, de, strict: bool = False) -> list[tuple[list, list, np.ndarray]]:
     """(oids, hids, dists) per frame of matched truth and detection tables
-    (twin.scoring.match's), as twin.scoring builds them: the input of
-    :func:`motmetrics_reference`."""
-    import pandas as pd
+    (twin.scoring.match's), exactly as twin.scoring feeds them to
+    :class:`MotAccumulator`: the input of :func:`motmetrics_reference`."""
+    from .scoring import _feed_tracking
 
-    from .scoring import lon_limit, tp_box
-
-    tr = tr.assign(oid=pd.factorize(tr["vehicle_id"])[0])
-    tg, dg = dict(tuple(tr.groupby("frame"))), dict(tuple(de.groupby("frame")))
-    frames = []
-    for f in np.union1d(tr["frame"].unique(), de["frame"].unique()):
-        t, d = tg.get(f, tr.iloc[:0]), dg.get(f, de.iloc[:0])
-        if len(t) and len(d):
-            ok, dist, _, _ = tp_box(t["x"].to_numpy(), t["y"].to_numpy(),
-                                    t["road_heading"].to_numpy(), d["x"].to_numpy(),
-                                    d["y"].to_numpy(), lon_limit(t["length"].to_numpy(), strict))
-            dist = np.where(ok, dist, np.nan)
-        else:
-            dist = np.zeros((len(t), len(d)))
-        frames.append((t["oid"].tolist(), d["track_id"].tolist(), dist))
-    return frames
+    frames = _Frames()
+    _feed_tracking(frames, tr, de, strict)
+    return list(frames)
 
 
 def motmetrics_reference(frames) -> dict:
@@ -179,8 +173,9 @@ def motmetrics_reference(frames) -> dict:
         return {"mota": math.nan, "motp": math.nan, "idf1": math.nan, "id_switches": 0,
                 "fragmentations": 0}
     acc = mm.MOTAccumulator(auto_id=False)
+    number: dict = {}                   # motmetrics wants numeric object ids
     for f, (o, h, d) in enumerate(frames):
-        acc.update(o, h, d, frameid=f)
+        acc.update([number.setdefault(x, len(number)) for x in o], h, d, frameid=f)
     s = mm.metrics.create().compute(
         acc, metrics=["mota", "motp", "idf1", "num_switches", "num_fragmentations"], name="m")
     return {"mota": float(s["mota"].iloc[0]), "motp": float(s["motp"].iloc[0]),

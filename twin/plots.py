@@ -57,7 +57,6 @@ WINDOW_PAD_M = 1.0
 #: the replay's default length, simulated seconds (``plot --max-s``)
 REPLAY_MAX_S = 60.0
 
-_SENSING_DEFAULT_M = (50.0, 350.0)     # detector.Algorithm's default sensing_m
 
 
 def method_color(method: str) -> str:
@@ -192,7 +191,9 @@ def _run_sensing(summary: dict, truth: pd.DataFrame | None) -> tuple[float, floa
     if summary.get("sensing_m"):
         near, far = summary["sensing_m"]
         return float(near), float(far)
-    near, far = _SENSING_DEFAULT_M
+    from detector import Algorithm
+
+    near, far = Algorithm().sensing_m
     if truth is not None and len(truth) and truth["in_region"].any():
         ds = truth.loc[truth["in_region"], "ds"]
         near, far = min(near, float(ds.min())), max(far, float(ds.max()))

@@ -206,12 +206,11 @@ class MethodScore:
             b[1] += int((~dtp[sel_d]).sum())
             b[2] += int(sel_t.sum()) - tpi
         # spatial lag: where each vehicle entered, where it was first a TP
-        order = np.argsort(tr["frame"].to_numpy(), kind="stable")
-        vid, ds = tr["vehicle_id"].to_numpy()[order], tr["ds"].to_numpy()[order]
-        for v, d, hit in zip(vid.tolist(), ds.tolist(), ttp[order].tolist()):
-            self.entry.setdefault(v, d)
-            if hit:
-                self.first_tp.setdefault(v, d)
+        first = tr.sort_values("frame", kind="stable")
+        for table, rows in ((self.entry, first), (self.first_tp, first[first["tp"]])):
+            rows = rows.drop_duplicates("vehicle_id")      # each vehicle's first frame
+            for v, d in zip(rows["vehicle_id"].tolist(), rows["ds"].tolist()):
+                table.setdefault(v, d)
         _feed_tracking(self.mot, tr, de, self.strict)
 
     def result(self, ghost: dict | None = None) -> dict:
